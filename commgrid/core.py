@@ -81,7 +81,6 @@ class RewardConfig:
             check_real(field, getattr(self, field))
 
 
-@dataclass
 class StepResult:
     """What one batched step returns.
 
@@ -89,15 +88,29 @@ class StepResult:
         rewards: (B, K) float32 rewards (the team sum for every agent when rewards are shared).
         terminated: (B,) bool, every agent stands on its goal.
         truncated: (B,) bool, the step count reached ``max_cycles`` without termination.
-        blocked: (B, K) bool, the agent tried to move and stayed.
         team_rewards: (B,) float32, Σ_i r_i of the unshared rewards.
+        actions: (B, K) the actions taken.
+        moved: (B, K) bool, the agent changed cell.
     """
 
-    rewards: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    blocked: np.ndarray
-    team_rewards: np.ndarray
+    __slots__ = ("actions", "moved", "rewards", "team_rewards", "terminated", "truncated")
+
+    def __init__(self, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, team_rewards: np.ndarray,
+                 actions: np.ndarray, moved: np.ndarray) -> None:
+        self.rewards = rewards
+        self.terminated = terminated
+        self.truncated = truncated
+        self.team_rewards = team_rewards
+        self.actions = actions
+        self.moved = moved
+
+    @property
+    def blocked(self) -> np.ndarray:
+        """(B, K) bool, the agent tried to move and stayed."""
+        return (self.actions != 0) & ~self.moved
+
+
+_VIEWS = ("_obs_flat", "_goal_distance_flat", "_goal_code_flat", "_move_flat")
 
 
 class GridWorld(ABC):
@@ -162,32 +175,49 @@ class GridWorld(ABC):
         self._plane_size = n_cells
         self._world_offset = np.arange(b)[:, None] * (k * self.num_planes * n_cells)
         self._observer_offset = (np.arange(k) * (self.num_planes * n_cells))[:, None]
-        self._own_plane_base = (self._world_offset + self._observer_offset[:, 0])[:, :, None]
-        self._cell_base = np.arange(b)[:, None] * n_cells
+        self._own_plane_base = self._world_offset + self._observer_offset[:, 0]
+        # the hot path works on cells of one occupancy grid over all worlds: world * n_cells + cell
+        self._cell_base = np.repeat(np.arange(b)[:, None] * n_cells, k, axis=1)
+        self._cells = np.zeros((b, k), dtype=np.int64)
         self._occupied = np.zeros(b * n_cells, dtype=bool)
+        # per (world, agent) and cell: the Manhattan distance to the agent's goal, and the reward-table code of
+        # arriving there (3 on the goal, minus the distance), see _build_reward_table
         self._goal_distance = np.zeros((b * k, n_cells), dtype=np.int64)
+        self._goal_code = np.zeros((b * k, n_cells), dtype=np.int64)
         self._goal_distance_base = np.arange(b * k).reshape(b, k) * n_cells
         self._distance = np.zeros((b, k), dtype=np.int64)
+        # numpy takes 0-d array operands faster than Python scalars
+        self._five = np.array(len(MOVES))
+        self._six = np.array(6)
+        self._zero, self._one = np.array(0), np.array(1)
+        self._max_cycles = np.array(self.max_cycles)
+        self._action_code = np.array([1] + [7] * (len(MOVES) - 1))
         self._ones = np.ones(k, dtype=np.float32)
+        self._agent_ones = np.ones(k, dtype=np.int64)
+        self._team_sum = np.ones((k, k), dtype=np.float32)
         self._make_views()
 
     def _make_views(self) -> None:
         """Flat views of the state arrays, written through in the hot paths; rebuilt after unpickling."""
         self._obs_flat = self.obs.reshape(-1)
         self._goal_distance_flat = self._goal_distance.reshape(-1)
+        self._goal_code_flat = self._goal_code.reshape(-1)
         self._move_flat = self.move_table.reshape(-1)
 
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array: drop the views, rebuild on load
-        return {key: value for key, value in self.__dict__.items() if key not in ("_obs_flat", "_goal_distance_flat",
-                                                                                 "_move_flat")}
+        return {key: value for key, value in self.__dict__.items() if key not in _VIEWS}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._make_views()
 
     def _build_reward_table(self) -> np.ndarray:
-        """Rewards indexed by ``(kind * 2 + on_goal) * 3 + Δd + 1``; kind 0 stay, 1 blocked, 2 moved."""
+        """Rewards indexed by ``(kind * 2 + on_goal) * 3 + Δd + 1``; kind 0 stay, 1 blocked, 2 moved.
+
+        :meth:`step` adds that index from three parts: ``6 * moving + 1`` from the action, ``6 * moved``, and
+        ``d_before + 3 * on_goal - d_after`` from the distance before and the goal code of the cell reached.
+        """
         cfg = self.rewards
         table = np.empty((3, 2, 3), dtype=np.float32)
         table[0] = [[cfg.idle_penalty] * 3, [cfg.goal_reward] * 3]
@@ -272,6 +302,8 @@ class GridWorld(ABC):
         self._occupied[self._cell_base[worlds] + pos] = True
         goal_distance = self.distance_table[goal]
         self._goal_distance.reshape(self.num_worlds, k, -1)[worlds] = goal_distance
+        self._goal_code.reshape(self.num_worlds, k, -1)[worlds] = 3 * (goal_distance == 0) - goal_distance
+        self._cells[worlds] = self._cell_base[worlds] + pos
         self._distance[worlds] = np.take_along_axis(goal_distance, pos[:, :, None], axis=2)[:, :, 0]
         self.obs[worlds] = 0.0
         self._write_reset_obs(worlds)
@@ -286,41 +318,34 @@ class GridWorld(ABC):
             The step's rewards, terminations, truncations and blocked moves.
         """
         prev_pos = self.pos.copy()
-        base = self._cell_base
-        prev_cells = base + prev_pos
-        target_cells = base + self._move_flat[prev_pos * 5 + actions]
-        new_cells = np.empty_like(prev_cells)
+        cells = self._cells
+        prev_cells = cells.copy()
+        targets = self._move_flat[prev_pos * self._five + actions]
+        targets += self._cell_base
         occupied = self._occupied
         for i in range(self.num_agents):
-            new_cell = np.where(occupied[target_cells[:, i]], prev_cells[:, i], target_cells[:, i])
-            occupied[prev_cells[:, i]] = False
-            occupied[new_cell] = True
-            new_cells[:, i] = new_cell
-        pos = np.subtract(new_cells, base, out=self.pos)
-        dist_before = self._distance
-        dist_after = self._goal_distance_flat[self._goal_distance_base + pos]
-        on_goal = dist_after == 0
-        moving = actions != 0
-        moved = new_cells != prev_cells
-        # index (kind * 2 + on_goal) * 3 + Δd + 1, kind = moving + moved
-        index = dist_before - dist_after
-        index += 1
-        index += 6 * moving
-        index += 6 * moved
-        index += 3 * on_goal
+            target, start = targets[:, i], prev_cells[:, i]
+            arrived = np.where(occupied[target], start, target)
+            occupied[start] = False
+            occupied[arrived] = True
+            cells[:, i] = arrived
+        pos = np.subtract(cells, self._cell_base, out=self.pos)
+        at = self._goal_distance_base + pos
+        dist_after = self._goal_distance_flat[at]
+        moved = cells != prev_cells
+        index = self._action_code[actions] + moved * self._six + self._distance + self._goal_code_flat[at]
         rewards = self._reward_table[index]
         self._distance = dist_after
-        team_rewards = rewards @ self._ones
         if self.shared_reward:
-            rewards = np.repeat(team_rewards[:, None], self.num_agents, axis=1)
-        blocked = moving & ~moved
-        terminated = on_goal[:, 0]
-        for i in range(1, self.num_agents):
-            terminated = terminated & on_goal[:, i]
-        self.steps += 1
-        truncated = (self.steps >= self.max_cycles) & ~terminated
+            rewards = rewards @ self._team_sum
+            team_rewards = rewards[:, 0]
+        else:
+            team_rewards = rewards @ self._ones
+        terminated = dist_after @ self._agent_ones == self._zero
+        steps = np.add(self.steps, self._one, out=self.steps)
+        truncated = (steps >= self._max_cycles) & ~terminated
         self._write_step_obs(prev_pos)
-        return StepResult(rewards, terminated, truncated, blocked, team_rewards)
+        return StepResult(rewards, terminated, truncated, team_rewards, actions, moved)
 
     def state(self, worlds: np.ndarray | None = None) -> np.ndarray:
         """Return the global state: for every agent in order its position plane then its goal plane.

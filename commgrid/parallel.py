@@ -31,17 +31,21 @@ def validate_actions(actions: dict, agents: list[str]) -> list[int]:
         raise TypeError(f"actions must be a dict of agent name to action, got {type(actions).__name__}")
     if len(actions) != len(agents) or any(agent not in actions for agent in agents):
         raise ValueError(f"actions must name exactly the live agents {agents}, got {sorted(actions)}")
-    out = []
-    for agent in agents:
-        action = actions[agent]
-        if isinstance(action, np.ndarray) and action.ndim == 0:
-            action = action.item()
-        if isinstance(action, bool | np.bool_) or not isinstance(action, numbers.Integral):
-            raise TypeError(f"action of {agent} must be an int in [0, {NUM_ACTIONS}), got {action!r}")
+    out = [actions[agent] for agent in agents]
+    for i, action in enumerate(out):
+        if type(action) is not int:
+            out[i] = action = _as_int_action(agents[i], action)
         if not 0 <= action < NUM_ACTIONS:
-            raise ValueError(f"action of {agent} must be in [0, {NUM_ACTIONS}), got {action!r}")
-        out.append(int(action))
+            raise ValueError(f"action of {agents[i]} must be in [0, {NUM_ACTIONS}), got {action!r}")
     return out
+
+
+def _as_int_action(agent: str, action: object) -> int:
+    if isinstance(action, np.ndarray) and action.ndim == 0:
+        action = action.item()
+    if isinstance(action, bool | np.bool_) or not isinstance(action, numbers.Integral):
+        raise TypeError(f"action of {agent} must be an int in [0, {NUM_ACTIONS}), got {action!r}")
+    return int(action)
 
 
 class GridParallelEnv(ParallelEnv):

@@ -232,6 +232,7 @@ def test_silent_and_departed_senders_fill_their_slots_with_zeros():
         ({"action": 0, "message": np.ones((2, 2), np.int8)}, ValueError, r"got shape \(2, 2\)"),
         ({"action": 0, "message": np.array([0, 1, 2, 1])}, ValueError, r"only 0 and 1, got values \[2\]"),
         ({"action": 0, "message": np.array([0, -1, 0, 1])}, ValueError, r"got values \[-1\]"),
+        ({"action": 0, "message": np.array([0, 255, 0, 1], np.uint8)}, ValueError, r"got values \[255\]"),
         ({"action": 0, "message": np.array([0.0, 1.0, 0.0, 1.0])}, TypeError, "float64"),
         ({"action": 0, "message": "0101"}, TypeError, "'0101'"),
         ({"action": 0, "message": [None] * 4}, TypeError, "object"),
@@ -239,7 +240,7 @@ def test_silent_and_departed_senders_fill_their_slots_with_zeros():
         ({"action": 0, "message": np.ones(4, np.int8), "extra": 1}, ValueError, "'extra'"),
         (np.int64(0), TypeError, "int64"),
     ],
-    ids=["short", "2d", "two", "negative", "float", "str", "object", "missing", "extra", "bare"],
+    ids=["short", "2d", "two", "negative", "uint8-255", "float", "str", "object", "missing", "extra", "bare"],
 )
 def test_bad_actions_are_refused_before_stepping(action, error, match):
     inner = LineWalk(num_agents=2)

@@ -42,7 +42,7 @@ Example (the other examples in this module refer to ``env`` and ``Pair`` from he
 from __future__ import annotations
 
 import numbers
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -54,6 +54,7 @@ from wrappers.noise import ChannelNoise
 from wrappers.routing import DISTANCE_METRICS, deliver, link_distance
 
 ACTION_KEYS = ("action", "message")
+_ACTION_KEY_SET = frozenset(ACTION_KEYS)
 NOISE_SEED_STREAM = 0x636F6D6D  # mixed with the reset seed so the channel's draws differ from the env's
 STRIP_BACKGROUND = 128
 
@@ -213,21 +214,36 @@ class CommChannel(BaseParallelWrapper):
             >>> actions = {a: {"action": 0, "message": np.ones(40, np.int8)} for a in env.agents}  # doctest: +SKIP
             >>> obs, rewards, terminations, truncations, infos = env.step(actions)  # doctest: +SKIP
         """
+        return self._step(actions, self._deliver)
+
+    def _deliver(self, sent: np.ndarray, senders: np.ndarray, observations: Mapping[Any, Any]) -> np.ndarray:
+        return deliver(sent[None])[0]
+
+    def _step(
+        self,
+        actions: Mapping[Any, Mapping[str, Any]],
+        transmit: Callable[[np.ndarray, np.ndarray, Mapping[Any, Any]], np.ndarray],
+    ) -> tuple[dict, dict, dict, dict, dict]:
+        """Step the inner env with the action parts and carry the messages with ``transmit``.
+
+        ``transmit(sent, senders, observations)`` gets the bool ``(K, bits)`` messages, the bool ``(K,)`` senders
+        and the inner observations after the step, and returns the bool ``(K, (K-1)*bits)`` deliveries.
+        """
         if not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        live_agents = set(self.env.agents)
-        sent = np.zeros_like(self._sent)
-        senders = np.zeros_like(self._senders)
+        live_agents = self.env.agents
+        sent = np.zeros(self._sent.shape, dtype=bool)
+        senders = np.zeros(self._senders.shape, dtype=bool)
         inner_actions = {}
         for agent, action in actions.items():
             if agent not in live_agents:
                 raise ValueError(f"got an action for {agent!r}, which is not in env.agents {self.env.agents!r}")
-            inner_actions[agent], message = self._split_action(agent, action)
-            sent[self._agent_index[agent]] = message
-            senders[self._agent_index[agent]] = True
+            index = self._agent_index[agent]
+            inner_actions[agent], sent[index] = self._split_action(agent, action)
+            senders[index] = True
         observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
         self._sent, self._senders = sent, senders
-        received = deliver(sent[None])[0]
+        received = transmit(sent, senders, observations)
         return self._with_messages(observations, received), rewards, terminations, truncations, infos
 
     def _split_action(self, agent: Any, action: Any) -> tuple[Any, np.ndarray]:
@@ -236,10 +252,13 @@ class CommChannel(BaseParallelWrapper):
                 f"the action of {agent!r} must be a dict with keys {ACTION_KEYS}, "
                 f"got {type(action).__name__} {action!r}"
             )
-        if set(action.keys()) != set(ACTION_KEYS):
+        if len(action) != len(ACTION_KEYS) or action.keys() != _ACTION_KEY_SET:
             raise ValueError(f"the action of {agent!r} must have exactly the keys {ACTION_KEYS}, got {list(action)}")
-        message = np.asarray(action["message"])
-        if message.dtype.kind not in "biu":
+        message = action["message"]
+        if type(message) is not np.ndarray:
+            message = np.asarray(message)
+        kind = message.dtype.kind
+        if kind not in "biu":
             raise TypeError(
                 f"the message of {agent!r} must be an int or bool array of 0/1, got dtype {message.dtype}: "
                 f"{action['message']!r}"
@@ -248,15 +267,15 @@ class CommChannel(BaseParallelWrapper):
             raise ValueError(
                 f"the message of {agent!r} must have shape ({self.message_bits},), got shape {message.shape}"
             )
-        not_binary = (message != 0) & (message != 1)
-        if not_binary.any():
+        if kind != "b" and np.count_nonzero(message >> 1):  # any bit above the lowest: a value other than 0 and 1
+            not_binary = (message != 0) & (message != 1)
             raise ValueError(
                 f"the message of {agent!r} must contain only 0 and 1, got values {np.unique(message[not_binary])}"
             )
-        return action["action"], message.astype(bool)
+        return action["action"], message
 
     def _with_messages(self, observations: Mapping[Any, Any], received: np.ndarray) -> dict:
-        received = received.astype(np.int8)
+        received = received.view(np.int8)
         return {
             agent: {"observation": observation, "messages": received[self._agent_index[agent]]}
             for agent, observation in observations.items()
@@ -363,7 +382,7 @@ class NoisyChannel(BaseParallelWrapper):
         return observations, self._with_counts(infos, {agent: 0 for agent in observations})
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
-        """Step the CommChannel, then replace each delivered message by its copy through the noisy channel.
+        """Step the CommChannel, its messages passing through the noisy channel (routed once, corrupted per link).
 
         Args:
             actions: as for :meth:`CommChannel.step`.
@@ -380,18 +399,16 @@ class NoisyChannel(BaseParallelWrapper):
         """
         if self._rng is None:
             raise RuntimeError("NoisyChannel.step called before reset()")
-        observations, rewards, terminations, truncations, infos = self.env.step(actions)
-        senders = self.env.last_senders
+        observations, rewards, terminations, truncations, infos = self.env._step(actions, self._transmit)
+        counts = {agent: self._corrupted[self._agent_index[agent]] for agent in observations}
+        return observations, rewards, terminations, truncations, self._with_counts(infos, counts)
+
+    def _transmit(self, sent: np.ndarray, senders: np.ndarray, observations: Mapping[Any, Any]) -> np.ndarray:
         distance = self._link_distances(observations, senders) if self.noise.requires_distance else None
-        sent = self.env.last_messages.astype(bool)
-        received = deliver(sent[None], self.noise, self._rng, distance, senders[None])[0].astype(np.int8)
-        noisy_observations = {}
-        counts = {}
-        for agent, observation in observations.items():
-            row = received[self._agent_index[agent]]
-            counts[agent] = int(np.count_nonzero(row != observation["messages"]))
-            noisy_observations[agent] = {"observation": observation["observation"], "messages": row}
-        return noisy_observations, rewards, terminations, truncations, self._with_counts(infos, counts)
+        active = None if np.count_nonzero(senders) == len(senders) else senders[None]
+        received = deliver(sent[None], self.noise, self._rng, distance, active)[0]
+        self._corrupted = (received != deliver(sent[None])[0]).sum(axis=1).tolist()
+        return received
 
     def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray) -> np.ndarray:
         positions = self.env.unwrapped.agent_positions()

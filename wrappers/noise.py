@@ -49,16 +49,15 @@ def _bernoulli_by_bit(
     bits: np.ndarray, rng: np.random.Generator, if_zero: ByteThreshold, if_one: ByteThreshold
 ) -> np.ndarray:
     """Independent events per element, with probability ``if_one`` where ``bits`` is set and ``if_zero`` elsewhere."""
-    draws = np.frombuffer(rng.bytes(bits.size), dtype=np.uint8).reshape(bits.shape)
-    low, high = if_zero.coarse, if_one.coarse
-    if low == high:
-        coarse = np.uint8(low)
-    elif high > low:  # uint8 arithmetic on the bit mask is several times faster than np.where here
-        coarse = np.uint8(low) + bits.view(np.uint8) * np.uint8(high - low)
-    else:
-        coarse = np.uint8(low) - bits.view(np.uint8) * np.uint8(low - high)
+    # the bit generator's raw 64-bit words, 8 bytes each: several times cheaper than rng.bytes at every size
+    words = rng.bit_generator.random_raw(-(-bits.size // 8))
+    draws = words.view(np.uint8)[: bits.size].reshape(bits.shape)
+    # the threshold byte of each element: low + bit * (high - low), in uint8 arithmetic modulo 256
+    step = np.array((if_one.coarse - if_zero.coarse) % 256, dtype=np.uint8)
+    coarse = bits.view(np.uint8) * step
+    coarse += np.array(if_zero.coarse, dtype=np.uint8)
     events = draws < coarse
-    ties = np.flatnonzero(draws == coarse)
+    ties = (draws == coarse).reshape(-1).nonzero()[0]
     if ties.size:
         fine = np.where(bits.reshape(-1)[ties], if_one.fine, if_zero.fine)
         events.reshape(-1)[ties] = rng.random(ties.size) < fine

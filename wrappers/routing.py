@@ -194,7 +194,7 @@ def deliver(
     """
     if not isinstance(sent, np.ndarray) or sent.dtype != np.bool_:
         raise TypeError(f"sent must be a bool numpy array, got {type(sent).__name__} {getattr(sent, 'dtype', '')}")
-    links = route(sent)
+    links = sent[..., _sender_index(sent.shape[-2]), :]
     if noise is not None:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator when noise is given, got {rng!r}")
@@ -204,4 +204,4 @@ def deliver(
         if sender_active.shape != sent.shape[:-1]:
             raise ValueError(f"sender_active must have shape {sent.shape[:-1]}, got {sender_active.shape}")
         links = links & route(sender_active[..., None])
-    return flatten_links(links)
+    return links.reshape(*links.shape[:-2], links.shape[-2] * links.shape[-1])

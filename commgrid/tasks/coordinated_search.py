@@ -38,6 +38,8 @@ class CoordinatedSearchWorld(GridWorld):
         self._goal_cells = np.zeros((self.num_worlds, k, k), dtype=np.int64)
         self._goal_obs_index = np.zeros((self.num_worlds, k, k), dtype=np.int64)
         self._pos_obs_base = self.obs_index(self._pos_planes, 0)
+        self._observer_of = np.repeat(np.arange(k)[:, None], k, axis=1)
+        self._plane_size_0d = np.array(self._plane_size)
 
     @property
     def num_planes(self) -> int:
@@ -47,7 +49,8 @@ class CoordinatedSearchWorld(GridWorld):
         """Return (W, K, K) bool: ``[w, i, m]`` is whether observer i sees the goal of its m-th plane pair's agent."""
         pos = self.pos if worlds is None else self.pos[worlds]
         goal_cells = self._goal_cells if worlds is None else self._goal_cells[worlds]
-        return self._visible_flat[pos[:, :, None] * self._plane_size + goal_cells]
+        observer_cells = pos.take(self._observer_of, axis=1)
+        return self._visible_flat[observer_cells * self._plane_size_0d + goal_cells]
 
     def _write_reset_obs(self, worlds: np.ndarray) -> None:
         goal_cells = self.goal[worlds][:, self._order]
@@ -57,8 +60,8 @@ class CoordinatedSearchWorld(GridWorld):
         self._obs_flat[self._goal_obs_index[worlds]] = self.visible(worlds)
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        self._obs_flat[self._pos_obs_base + prev_pos[:, self._order]] = 0.0
-        self._obs_flat[self._pos_obs_base + self.pos[:, self._order]] = 1.0
+        self._obs_flat[self._pos_obs_base + prev_pos.take(self._order, axis=1)] = 0.0
+        self._obs_flat[self._pos_obs_base + self.pos.take(self._order, axis=1)] = 1.0
         self._obs_flat[self._goal_obs_index] = self.visible()
 
 

@@ -35,8 +35,8 @@ class HiddenGoalWorld(GridWorld):
             self._obs_flat[self.obs_index(goal_planes, others_goals, worlds)] = 1.0
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        self._obs_flat[self._own_plane_base + prev_pos[:, :, None]] = 0.0
-        self._obs_flat[self._own_plane_base + self.pos[:, :, None]] = 1.0
+        self._obs_flat[self._own_plane_base + prev_pos] = 0.0
+        self._obs_flat[self._own_plane_base + self.pos] = 1.0
 
 
 class HiddenGoal(GridParallelEnv):
