@@ -33,6 +33,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from error
+    if not 0.0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
 def _env_kwargs(args: argparse.Namespace) -> dict:
     kwargs = {}
     for name in ("size", "num_agents", "max_cycles", "sensor_range"):
@@ -50,12 +60,13 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     model_kwargs = {"n_envs": args.n_envs}
     if args.method == "diffcomm":
-        model_kwargs.update(network=args.network, learning_rate=args.learning_rate, n_steps=args.n_steps)
+        model_kwargs.update(network=args.network, learning_rate=args.learning_rate, n_steps=args.n_steps,
+                            lr_decay=args.lr_decay)
     else:
         model_kwargs.update(algo=args.algo)
     run = Experiment(args.method, args.env, estimator=args.estimator, message_length=args.message_length,
                      levels=args.levels, noise=args.noise, env_kwargs=_env_kwargs(args), timesteps=args.timesteps,
-                     seed=args.seed, curve_points=args.curve_points, model_kwargs=model_kwargs)
+                     episodes=args.episodes, seed=args.seed, curve_points=args.curve_points, model_kwargs=model_kwargs)
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
@@ -66,11 +77,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     run.model.save(model_path)
     result = run.evaluate(n_episodes=args.eval_episodes)
     summary = {"method": args.method, "estimator": args.estimator, "env": args.env, **_env_kwargs(args),
-               "timesteps": args.timesteps, "seed": args.seed, "train_seconds": round(seconds, 1),
+               "timesteps": run.curve[-1]["env_steps"], "seed": args.seed, "train_seconds": round(seconds, 1),
                "episodes_trained": run.curve[-1]["episodes"],
                **{key: round(value, 3) for key, value in result.as_dict().items()}, "model": str(model_path)}
     (log_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"trained {args.method}[{args.estimator}] on {args.env} for {args.timesteps:,} env-steps in {seconds:.0f} s")
+    print(f"trained {args.method}[{args.estimator}] on {args.env} for {summary['timesteps']:,} env-steps "
+          f"({summary['episodes_trained']:,} episodes) in {seconds:.0f} s")
     print(f"evaluation over {args.eval_episodes} episodes: mean length {result.mean_length:.1f} "
           f"± {result.std_length:.1f}, team reward {result.mean_reward:.1f}, success {result.success_rate:.0%}")
     print(f"curve, model and summary in {log_dir}/")
@@ -180,11 +192,18 @@ def build_parser() -> argparse.ArgumentParser:
                        help="diffcomm message estimator; with rcl, 'none' is the no-communication baseline")
     train.add_argument("--message-length", type=_positive_int, default=10, help="message elements L (default 10)")
     train.add_argument("--levels", type=_positive_int, default=16, help="symbols per element |M| (default 16)")
-    train.add_argument("--timesteps", type=_positive_int, default=2_000_000, help="env-steps (default %(default)s)")
+    budget = train.add_mutually_exclusive_group()
+    budget.add_argument("--timesteps", type=_positive_int, default=2_000_000,
+                        help="training budget in env-steps (default %(default)s)")
+    budget.add_argument("--episodes", type=_positive_int,
+                        help="training budget in finished episodes instead of env-steps")
     train.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     train.add_argument("--n-envs", type=_positive_int, default=32, help="worlds trained in parallel (default 32)")
     train.add_argument("--n-steps", type=_positive_int, default=8, help="diffcomm rollout length (default 8)")
     train.add_argument("--learning-rate", type=float, default=1e-3, help="diffcomm actor learning rate")
+    train.add_argument("--lr-decay", type=_non_negative_float, default=0.0,
+                       help="diffcomm: learning rates divided by sqrt(1 + LR_DECAY * episodes); the original code "
+                            "used 5e-5 (default 0: constant)")
     train.add_argument("--network", default="default", choices=("default", "conv", "paper", "tiny"),
                        help="diffcomm network preset")
     train.add_argument("--algo", default="ppo", choices=("ppo", "a2c"), help="rcl's SB3 algorithm")

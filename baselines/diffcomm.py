@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import collections
 import math
+import numbers
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -99,6 +100,8 @@ class DiffComm:
         vf_coef: weight of the critic's loss.
         learning_rate: actor learning rate (Adam).
         critic_learning_rate: critic learning rate (default twice the actor's, as in the original code).
+        lr_decay: both learning rates are divided by ``sqrt(1 + lr_decay · episodes)``, episodes counted over all
+            worlds (the original code's schedule with 5e-5; 0 keeps them constant).
         max_grad_norm: gradient-norm clip.
         normalize_advantage: standardise the advantages of each rollout.
         network: "default", "paper" (the original sizes), "tiny", or a :class:`~baselines.networks.NetworkConfig`.
@@ -133,6 +136,7 @@ class DiffComm:
         vf_coef: float = 0.5,
         learning_rate: float = 1e-3,
         critic_learning_rate: float | None = None,
+        lr_decay: float = 0.0,
         max_grad_norm: float = 1.0,
         normalize_advantage: bool = False,
         network: str | NetworkConfig | dict = "default",
@@ -166,6 +170,11 @@ class DiffComm:
         self.vf_coef = float(vf_coef)
         self.learning_rate = float(learning_rate)
         self.critic_learning_rate = float(2 * learning_rate if critic_learning_rate is None else critic_learning_rate)
+        if isinstance(lr_decay, bool) or not isinstance(lr_decay, numbers.Real):
+            raise TypeError(f"lr_decay must be a real number, got {lr_decay!r}")
+        if not 0.0 <= lr_decay < math.inf:
+            raise ValueError(f"lr_decay must be a finite number >= 0, got {lr_decay!r}")
+        self.lr_decay = float(lr_decay)
         self.max_grad_norm = float(max_grad_norm)
         self.normalize_advantage = bool(normalize_advantage)
         self.network = network_config(network)
@@ -353,8 +362,14 @@ class DiffComm:
             next_values = values[t]
         return advantages
 
+    def _learning_rate_scale(self) -> float:
+        return 1.0 / math.sqrt(1.0 + self.lr_decay * self.num_episodes)
+
     def train(self, rollout: Rollout) -> dict[str, float]:
         """One gradient step on the rollout: policy gradient through the messages, critic regression, entropy."""
+        scale = self._learning_rate_scale()
+        actor_group, critic_group = self.optimizer.param_groups
+        actor_group["lr"], critic_group["lr"] = self.learning_rate * scale, self.critic_learning_rate * scale
         values = self._values(rollout.states, rollout.other_actions)
         advantages = self._advantages(values, rollout)
         returns = advantages + values.detach()
@@ -373,6 +388,7 @@ class DiffComm:
             "train/value_loss": value_loss.item(),
             "train/entropy": entropy.item(),
             "train/grad_norm": float(grad_norm),
+            "train/learning_rate": actor_group["lr"],
         }
         stats.update(self._message_stats(rollout))
         return stats
@@ -543,6 +559,7 @@ class DiffComm:
             "vf_coef": self.vf_coef,
             "learning_rate": self.learning_rate,
             "critic_learning_rate": self.critic_learning_rate,
+            "lr_decay": self.lr_decay,
             "max_grad_norm": self.max_grad_norm,
             "normalize_advantage": self.normalize_advantage,
             "network": self.network.to_dict(),
@@ -561,6 +578,7 @@ class DiffComm:
                 "actor": self.actor.state_dict(),
                 "critic": self.critic.state_dict(),
                 "num_timesteps": self.num_timesteps,
+                "num_episodes": self.num_episodes,
             },
             path,
         )
@@ -583,4 +601,5 @@ class DiffComm:
         model.actor.load_state_dict(checkpoint["actor"])
         model.critic.load_state_dict(checkpoint["critic"])
         model.num_timesteps = checkpoint["num_timesteps"]
+        model.num_episodes = checkpoint.get("num_episodes", 0)
         return model

@@ -24,6 +24,7 @@ __all__ = ["CURVE_FIELDS", "Experiment", "load_model", "model_env", "parse_noise
 
 CURVE_FIELDS = ("env_steps", "episodes", "wall_time", "ep_len_mean", "ep_rew_mean", "success_rate")
 METHODS = ("diffcomm", "rcl")
+EPISODE_BUDGET_CHUNK = 256  # the fewest env-steps trained between checks of an episode budget
 
 NOISE_MODELS = {
     "bitflip": (BitFlip, "p01[,p10]"),
@@ -79,6 +80,7 @@ class Experiment:
         noise: noise spec for :func:`parse_noise`; "paper" keeps the id's.
         env_kwargs: task arguments (``size``, ``max_cycles``, ...).
         timesteps: env-steps of training.
+        episodes: when set, train until this many training episodes have finished instead (``timesteps`` unused).
         seed: the run's seed.
         curve_points: how many points the learning curve records.
         model_kwargs: further arguments to the trainer (``n_envs``, ``learning_rate``, ``algo`` for rcl, ...).
@@ -98,6 +100,7 @@ class Experiment:
     noise: str = "paper"
     env_kwargs: dict = field(default_factory=dict)
     timesteps: int = 100_000
+    episodes: int | None = None
     seed: int = 0
     curve_points: int = 50
     model_kwargs: dict = field(default_factory=dict)
@@ -105,6 +108,10 @@ class Experiment:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        for name in ("timesteps", "curve_points") + (("episodes",) if self.episodes is not None else ()):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
         self.model: Any = None
         self.curve: list[dict[str, float]] = []
 
@@ -130,27 +137,47 @@ class Experiment:
         return self.model
 
     def train(self, progress_bar: bool = False) -> list[dict[str, float]]:
-        """Train for :attr:`timesteps`, recording :attr:`curve_points` points; returns the curve."""
+        """Train for the budget, recording :attr:`curve_points` evenly spaced points; returns the curve.
+
+        The budget is :attr:`episodes` finished training episodes when set, else :attr:`timesteps` env-steps. An
+        episode budget is approached in chunks sized from the env-steps per episode so far (at least
+        :data:`EPISODE_BUDGET_CHUNK`), so it is overshot by the episodes that end within the last chunk.
+        """
         if self.model is None:
             self.build()
-        chunk = max(1, math.ceil(self.timesteps / self.curve_points))
+        by_episodes = self.episodes is not None
+        budget = self.episodes if by_episodes else self.timesteps
         start, done = time.perf_counter(), 0
         bar = None
         if progress_bar:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=self.timesteps, unit="step", desc=f"{self.method}[{self.estimator}] seed {self.seed}")
-        while done < self.timesteps:
-            step = min(chunk, self.timesteps - done)
-            self._learn_more(step)
-            done += step
+            bar = tqdm(total=budget, unit="episode" if by_episodes else "step",
+                       desc=f"{self.method}[{self.estimator}] seed {self.seed}")
+        for point in range(1, self.curve_points + 1):
+            milestone = math.ceil(budget * point / self.curve_points)
+            before = self._progress(done)
+            while self._progress(done) < milestone:
+                step = self._steps_towards(milestone, done) if by_episodes else milestone - done
+                self._learn_more(step)
+                done += step
             if bar is not None:
-                bar.update(step)
-            self.curve.append({"env_steps": done, "wall_time": time.perf_counter() - start,
-                               **training_statistics(self.model)})
+                bar.update(self._progress(done) - before)
+            if not self.curve or self.curve[-1]["env_steps"] < done:
+                self.curve.append({"env_steps": done, "wall_time": time.perf_counter() - start,
+                                   **training_statistics(self.model)})
         if bar is not None:
             bar.close()
         return self.curve
+
+    def _steps_towards(self, milestone: int, done: int) -> int:
+        episodes = int(self.model.num_episodes)
+        if episodes == 0:
+            return EPISODE_BUDGET_CHUNK
+        return max(EPISODE_BUDGET_CHUNK, math.ceil((milestone - episodes) * done / episodes))
+
+    def _progress(self, env_steps: int) -> int:
+        return int(self.model.num_episodes) if self.episodes is not None else env_steps
 
     def _learn_more(self, timesteps: int) -> None:
         if isinstance(self.model, DiffComm):

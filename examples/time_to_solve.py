@@ -1,7 +1,9 @@
 """Time to solve: train the paper's method until its evaluated mean episode length is within 20% of the oracle's.
 
-Every ``--eval-every`` env-steps the policy is evaluated decentralised on fresh episodes (stochastic, as trained, and
-greedy); training stops at the first evaluation within ``--tolerance`` of the oracle or at ``--max-minutes``.
+Every ``--eval-every`` env-steps the policy is evaluated decentralised on fresh episodes, sampling its actions as in
+training (greedy agents that cannot see each other can block each other for good); training stops at the first
+evaluation within ``--tolerance`` of the oracle or at ``--max-minutes``. The defaults are the paper's method with 64
+worlds and the original code's learning-rate decay, 1/sqrt(1 + 5e-5 · episodes).
 
     python examples/time_to_solve.py                                  # 10×10 hidden-goal, dither 10×16
     python examples/time_to_solve.py --estimator noisy_dither --env-id commgrid/HiddenGoalNoisyComm-v0
@@ -25,6 +27,10 @@ class Args:
     """message estimator"""
     seed: int = 0
     """training seed"""
+    n_envs: int = 64
+    """worlds stepped together"""
+    lr_decay: float = 5e-5
+    """learning rates divided by sqrt(1 + lr_decay · episodes), as in the original code"""
     tolerance: float = 0.2
     """solved when the mean episode length is at most (1 + tolerance) × the oracle's"""
     eval_every: int = 250_000
@@ -41,27 +47,25 @@ def main(args: Args) -> None:
     target = (1 + args.tolerance) * oracle
     print(f"oracle mean episode length {oracle:.2f}; target ≤ {target:.2f}", flush=True)
     # ----------------------------------------------------------------------------------------------- training
-    model = DiffComm(args.env_id, estimator=args.estimator, seed=args.seed)
+    model = DiffComm(args.env_id, estimator=args.estimator, n_envs=args.n_envs, lr_decay=args.lr_decay, seed=args.seed)
     start, train_seconds = time.perf_counter(), 0.0
     while True:
         tick = time.perf_counter()
         model.learn(args.eval_every, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - tick
         # ------------------------------------------------------------------------------------------- evaluation
-        results = {mode: evaluate(model, args.env_id, n_episodes=args.eval_episodes, deterministic=mode == "greedy",
-                                  seed=args.seed + 1000, message_bits=model.env.message_bits)
-                   for mode in ("stochastic", "greedy")}
+        result = evaluate(model, args.env_id, n_episodes=args.eval_episodes, seed=args.seed + 1000,
+                          message_bits=model.env.message_bits)
         wall = (time.perf_counter() - start) / 60
         print(f"{model.num_timesteps:>10,} env-steps  {model.num_episodes:>8,} episodes  {wall:5.1f} min  "
-              + "  ".join(f"{mode} {r.mean_length:6.2f} (success {r.success_rate:.0%})" for mode, r in results.items()),
-              flush=True)
-        best = min(r.mean_length for r in results.values())
-        if best <= target:
-            print(f"solved: mean length {best:.2f} ≤ {target:.2f} after {model.num_episodes:,} episodes, "
+              f"mean length {result.mean_length:6.2f} ± {result.std_length / args.eval_episodes**0.5:.2f} "
+              f"(success {result.success_rate:.0%})", flush=True)
+        if result.mean_length <= target:
+            print(f"solved: mean length {result.mean_length:.2f} ≤ {target:.2f} after {model.num_episodes:,} episodes, "
                   f"{train_seconds / 60:.1f} min of training ({wall:.1f} min with evaluations)")
             return
         if wall >= args.max_minutes:
-            print(f"not solved within {args.max_minutes} min: best mean length {best:.2f}")
+            print(f"not solved within {args.max_minutes} min: last mean length {result.mean_length:.2f}")
             return
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from baselines import DiffComm
 from baselines.cli import build_parser, main
 from baselines.experiment import parse_noise, read_curve
 from wrappers import BitFlip, Compose, GilbertElliott, MessageDrop
@@ -19,7 +20,9 @@ TINY = ["--size", "3", "--max-cycles", "12", "--n-envs", "4", "--n-steps", "4", 
 def test_train_evaluate_plot_gif(tmp_path, capsys):
     run = tmp_path / "run" / "seed0"
     assert main(["train", "--timesteps", "256", "--log-dir", str(run), "--noise", "bitflip:0.1,0.05",
-                 "--env", "commgrid/HiddenGoalNoisyComm-v0", "--estimator", "noisy_dither", *TINY]) == 0
+                 "--env", "commgrid/HiddenGoalNoisyComm-v0", "--estimator", "noisy_dither", "--lr-decay", "0.01",
+                 *TINY]) == 0
+    assert DiffComm.load(run / "model.pt").lr_decay == 0.01
     summary = json.loads((run / "summary.json").read_text())
     assert summary["episodes"] == 8 and 1 <= summary["mean_length"] <= 12
     curve = read_curve(run / "curve.csv")
@@ -38,6 +41,16 @@ def test_train_evaluate_plot_gif(tmp_path, capsys):
     assert 2 <= gif.n_frames <= 6
 
 
+def test_train_by_episodes(tmp_path):
+    run = tmp_path / "run"
+    assert main(["train", "--episodes", "300", "--log-dir", str(run), *TINY]) == 0
+    curve = read_curve(run / "curve.csv")
+    assert 300 <= curve["episodes"][-1] < 400 and curve["episodes"][-2] < 300
+    assert json.loads((run / "summary.json").read_text())["episodes_trained"] == curve["episodes"][-1]
+    with pytest.raises(SystemExit):
+        main(["train", "--episodes", "5", "--timesteps", "64"])
+
+
 def test_help_explains_every_option():
     parser = build_parser()
     for command in ("train", "evaluate", "plot", "gif", "bench"):
@@ -52,6 +65,9 @@ def test_errors_say_what_to_fix(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["train", "--timesteps", "-5"])
     assert "positive integer" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--lr-decay", "-1"])
+    assert "expected a finite number >= 0, got '-1'" in capsys.readouterr().err
     assert main(["evaluate", str(tmp_path / "missing.txt")]) == 2
     assert ".pt (DiffComm) or .zip (RCL)" in capsys.readouterr().err
 

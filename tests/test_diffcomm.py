@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -94,6 +96,28 @@ def test_save_load_reproduces_actions(tmp_path):
         np.testing.assert_array_equal(act_a["message"], act_b["message"])
         obs_a, *_ = env_a.step(act_a["action"], act_a["message"])
         obs_b, *_ = env_b.step(act_b["action"], act_b["message"])
+
+
+@pytest.mark.parametrize("lr_decay", [0.0, 0.01])
+def test_learning_rates_decay_with_the_episode_count(lr_decay):
+    model = small_model(learning_rate=1e-3, critic_learning_rate=3e-3, lr_decay=lr_decay).learn(2048)
+    assert model.num_episodes > 50
+    scale = 1 / np.sqrt(1 + lr_decay * model.num_episodes)  # set before the last update, after its rollout
+    actor, critic = model.optimizer.param_groups
+    assert actor["lr"] == pytest.approx(1e-3 * scale, rel=1e-12)
+    assert critic["lr"] == pytest.approx(3e-3 * scale, rel=1e-12)
+
+
+def test_save_load_keeps_the_schedule(tmp_path):
+    model = small_model(lr_decay=0.01).learn(512)
+    loaded = DiffComm.load(model.save(tmp_path / "model.pt"))
+    assert (loaded.lr_decay, loaded.num_episodes) == (0.01, model.num_episodes)
+
+
+@pytest.mark.parametrize("value, error", [(-1e-3, ValueError), (float("inf"), ValueError), ("5e-5", TypeError)])
+def test_bad_lr_decay_is_refused(value, error):
+    with pytest.raises(error, match=rf"lr_decay.*{re.escape(repr(value))}"):
+        small_model(lr_decay=value)
 
 
 def test_actor_is_decentralised():
