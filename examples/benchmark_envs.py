@@ -98,10 +98,10 @@ def faces(task: type, noise: BitFlip, args: Args) -> list[tuple[str, Callable[[]
 
 
 def main(args: Args) -> None:
-    print(f"{'task':<18} {'face':<48} {'env-steps/s':>12}")
+    print(f"{'task':<18} {'face':<56} {'env-steps/s':>12}")
     for name, noise in (("HiddenGoal", BitFlip(0.1, 0.05)), ("CoordinatedSearch", BitFlip(0.02, 0.01))):
         for face, run in faces(getattr(commgrid, name), noise, args):
-            print(f"{name:<18} {face:<48} {best_rate(run, args.repeats):>12,.0f}", flush=True)
+            print(f"{name:<18} {face:<56} {best_rate(run, args.repeats):>12,.0f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -31,6 +31,8 @@ class Args:
     """worlds stepped together"""
     lr_decay: float = 5e-5
     """learning rates divided by sqrt(1 + lr_decay · episodes), as in the original code"""
+    recurrent: bool = False
+    """GRU actor (agents can then notice that they are blocked)"""
     tolerance: float = 0.2
     """solved when the mean episode length is at most (1 + tolerance) × the oracle's"""
     eval_every: int = 250_000
@@ -47,7 +49,8 @@ def main(args: Args) -> None:
     target = (1 + args.tolerance) * oracle
     print(f"oracle mean episode length {oracle:.2f}; target ≤ {target:.2f}", flush=True)
     # ----------------------------------------------------------------------------------------------- training
-    model = DiffComm(args.env_id, estimator=args.estimator, n_envs=args.n_envs, lr_decay=args.lr_decay, seed=args.seed)
+    model = DiffComm(args.env_id, estimator=args.estimator, n_envs=args.n_envs, lr_decay=args.lr_decay,
+                     recurrent=args.recurrent, seed=args.seed)
     start, train_seconds = time.perf_counter(), 0.0
     while True:
         tick = time.perf_counter()
@@ -72,5 +75,8 @@ def main(args: Args) -> None:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     for name, default in vars(Args()).items():
-        parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
+        if isinstance(default, bool):
+            parser.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction, default=default)
+        else:
+            parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
     main(Args(**vars(parser.parse_args())))
