@@ -27,6 +27,7 @@ from baselines.codec import SharedKey, bits_per_symbol
 from baselines.estimators import KeyContext, MessageEstimator, make_estimator
 from baselines.networks import Actor, CentralCritic, NetworkConfig, network_config
 from baselines.sb3_vecenv import vantage_plane_index
+from baselines.threads import torch_threads
 from wrappers.noise import noise_from_config, noise_to_config
 from wrappers.routing import route, sender_index
 from wrappers.vector import VectorCommChannel
@@ -429,27 +430,27 @@ class DiffComm:
         if reset_num_timesteps:
             self.num_timesteps = 0
         logger = self._get_logger()
-        previous_threads = torch.get_num_threads()
-        torch.set_num_threads(self.num_threads)
         bar = None
         if progress_bar:
             from tqdm.auto import tqdm
 
             bar = tqdm(total=total_timesteps, unit="step", desc=f"DiffComm[{self.estimator.name}]")
-        start, start_steps, updates = time.perf_counter(), self.num_timesteps, 0
+        start, start_steps = time.perf_counter(), self.num_timesteps
         target = self.num_timesteps + total_timesteps
+        updates = 0
         try:
-            while self.num_timesteps < target:
-                stats = self.train(self.collect_rollouts())
-                updates += 1
-                if bar is not None:
-                    bar.update(self.n_envs * self.n_steps)
-                if updates % log_interval == 0 or self.num_timesteps >= target:
-                    self._log(logger, stats, (self.num_timesteps - start_steps) / (time.perf_counter() - start))
-                if callback is not None and callback(self) is False:
-                    break
+            with torch_threads(self.num_threads):
+                while self.num_timesteps < target:
+                    stats = self.train(self.collect_rollouts())
+                    updates += 1
+                    if bar is not None:
+                        bar.update(self.n_envs * self.n_steps)
+                    if updates % log_interval == 0 or self.num_timesteps >= target:
+                        fps = (self.num_timesteps - start_steps) / (time.perf_counter() - start)
+                        self._log(logger, stats, fps)
+                    if callback is not None and callback(self) is False:
+                        break
         finally:
-            torch.set_num_threads(previous_threads)
             if bar is not None:
                 bar.close()
         return self
@@ -488,7 +489,6 @@ class DiffComm:
         """The execution state of ``num_worlds`` worlds at the start of their first episode."""
         return ExecutionState(np.zeros(num_worlds, np.int64), np.zeros(num_worlds, np.int64))
 
-    @torch.no_grad()
     def predict(
         self,
         obs: dict[str, np.ndarray],
@@ -508,6 +508,13 @@ class DiffComm:
         Returns:
             ``({"action": (N, K) int64, "message": (N, K, bits) bool}, state)``: the env step's arguments.
         """
+        with torch.no_grad(), torch_threads(self.num_threads):
+            return self._predict(obs, state, episode_start, deterministic)
+
+    def _predict(
+        self, obs: dict[str, np.ndarray], state: ExecutionState | None, episode_start: np.ndarray | None,
+        deterministic: bool,
+    ) -> tuple[dict[str, np.ndarray], ExecutionState]:
         grid = np.asarray(obs["observation"], dtype=np.float32)
         n, k = grid.shape[:2]
         est = self.estimator

@@ -19,10 +19,9 @@ Example:
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -42,6 +41,7 @@ from torch import nn
 
 import commgrid
 from baselines.sb3_vecenv import CommVecEnv
+from baselines.threads import torch_threads
 from wrappers.vector import VectorCommChannel
 
 __all__ = [
@@ -445,20 +445,6 @@ class RCLMetricsCallback(BaseCallback):
             record("train/corrupted_symbol_fraction", corrupted / delivered)
 
 
-@contextlib.contextmanager
-def _torch_threads(num_threads: int | None) -> Iterator[None]:
-    """Run with ``num_threads`` torch threads (unchanged when None), restoring the previous count after."""
-    previous = th.get_num_threads()
-    if num_threads is None or num_threads == previous:
-        yield
-        return
-    th.set_num_threads(num_threads)
-    try:
-        yield
-    finally:
-        th.set_num_threads(previous)
-
-
 def _algo_class(algo: Any, recurrent: bool) -> type[BaseAlgorithm]:
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
@@ -577,7 +563,7 @@ class RCL:
             kwargs["batch_size"] = rollout // 8 if rollout % 8 == 0 else rollout
         full_policy_kwargs = {**_default_policy_kwargs(centralised_critic, recurrent), **(policy_kwargs or {})}
         policy_class = RecurrentRCLPolicy if recurrent else RCLPolicy
-        with _torch_threads(num_threads):
+        with torch_threads(num_threads):
             self.model = algo_class(
                 policy_class,
                 self.env,
@@ -662,7 +648,7 @@ class RCL:
         for item in extra:
             callbacks.append(item if isinstance(item, BaseCallback) else ConvertCallback(item))
         algo = self.config["algo"]
-        with _torch_threads(self.config["num_threads"]):
+        with torch_threads(self.config["num_threads"]):
             self.model.learn(
                 total_timesteps * self.num_agents,
                 callback=CallbackList(callbacks),
@@ -709,7 +695,7 @@ class RCL:
             if episode_start.shape != (worlds,):
                 raise ValueError(f"episode_start must have shape ({worlds},), got {episode_start.shape}")
             episode_start = np.repeat(episode_start, k)
-        with _torch_threads(self.config["num_threads"]):
+        with torch_threads(self.config["num_threads"]):
             actions, state = self.model.predict(slot_obs, state, episode_start, deterministic)
         actions = actions.reshape(worlds, k, -1)
         if self.config["no_comm"]:
@@ -799,7 +785,7 @@ class RCL:
         self.env = None if env is None else _build_env(env, config)
         if self.env is not None:
             config.update(num_agents=self.env.num_agents, message_bits=self.env.message_bits)
-        with _torch_threads(config["num_threads"]):
+        with torch_threads(config["num_threads"]):
             self.model = algo_class.load(path, env=self.env, device=device)
         return self
 

@@ -31,6 +31,10 @@ class Args:
     """worlds stepped together"""
     lr_decay: float = 5e-5
     """learning rates divided by sqrt(1 + lr_decay · episodes), as in the original code"""
+    learning_rate: float = 1e-3
+    """actor learning rate (the critic's is twice it)"""
+    ent_coef: float = 0.01
+    """entropy bonus"""
     recurrent: bool = False
     """GRU actor (agents can then notice that they are blocked)"""
     tolerance: float = 0.2
@@ -50,7 +54,8 @@ def main(args: Args) -> None:
     print(f"oracle mean episode length {oracle:.2f}; target ≤ {target:.2f}", flush=True)
     # ----------------------------------------------------------------------------------------------- training
     model = DiffComm(args.env_id, estimator=args.estimator, n_envs=args.n_envs, lr_decay=args.lr_decay,
-                     recurrent=args.recurrent, seed=args.seed)
+                     learning_rate=args.learning_rate, ent_coef=args.ent_coef, recurrent=args.recurrent,
+                     seed=args.seed)
     start, train_seconds = time.perf_counter(), 0.0
     while True:
         tick = time.perf_counter()
