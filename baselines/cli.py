@@ -61,7 +61,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     model_kwargs = {"n_envs": args.n_envs}
     if args.method == "diffcomm":
         model_kwargs.update(network=args.network, learning_rate=args.learning_rate, n_steps=args.n_steps,
-                            lr_decay=args.lr_decay)
+                            lr_decay=args.lr_decay, recurrent=args.recurrent)
     else:
         model_kwargs.update(algo=args.algo)
     run = Experiment(args.method, args.env, estimator=args.estimator, message_length=args.message_length,
@@ -204,6 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--lr-decay", type=_non_negative_float, default=0.0,
                        help="diffcomm: learning rates divided by sqrt(1 + LR_DECAY * episodes); the original code "
                             "used 5e-5 (default 0: constant)")
+    train.add_argument("--recurrent", action=argparse.BooleanOptionalAction, default=None,
+                       help="diffcomm: GRU actor (default: only for the search task)")
     train.add_argument("--network", default="default", choices=("default", "conv", "paper", "tiny"),
                        help="diffcomm network preset")
     train.add_argument("--algo", default="ppo", choices=("ppo", "a2c"), help="rcl's SB3 algorithm")

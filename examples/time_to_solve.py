@@ -2,8 +2,9 @@
 
 Every ``--eval-every`` env-steps the policy is evaluated decentralised on fresh episodes, sampling its actions as in
 training (greedy agents that cannot see each other can block each other for good); training stops at the first
-evaluation within ``--tolerance`` of the oracle or at ``--max-minutes``. The defaults are the paper's method with 64
-worlds and the original code's learning-rate decay, 1/sqrt(1 + 5e-5 · episodes).
+evaluation within ``--tolerance`` of the oracle or at ``--max-minutes``. The defaults are the paper's method with a
+GRU actor, 64 worlds, learning rate 2e-3 and the original code's decay 1/sqrt(1 + 5e-5 · episodes): the fastest
+configuration measured (README, "Time to solve").
 
     python examples/time_to_solve.py                                  # 10×10 hidden-goal, dither 10×16
     python examples/time_to_solve.py --estimator noisy_dither --env-id commgrid/HiddenGoalNoisyComm-v0
@@ -31,12 +32,12 @@ class Args:
     """worlds stepped together"""
     lr_decay: float = 5e-5
     """learning rates divided by sqrt(1 + lr_decay · episodes), as in the original code"""
-    learning_rate: float = 1e-3
+    learning_rate: float = 2e-3
     """actor learning rate (the critic's is twice it)"""
     ent_coef: float = 0.01
     """entropy bonus"""
-    recurrent: bool = False
-    """GRU actor (agents can then notice that they are blocked)"""
+    recurrent: bool = True
+    """GRU actor: an agent can then notice that it is blocked (a memoryless one walks into its partner for good)"""
     tolerance: float = 0.2
     """solved when the mean episode length is at most (1 + tolerance) × the oracle's"""
     eval_every: int = 250_000
@@ -67,7 +68,8 @@ def main(args: Args) -> None:
         wall = (time.perf_counter() - start) / 60
         print(f"{model.num_timesteps:>10,} env-steps  {model.num_episodes:>8,} episodes  {wall:5.1f} min  "
               f"mean length {result.mean_length:6.2f} ± {result.std_length / args.eval_episodes**0.5:.2f} "
-              f"(success {result.success_rate:.0%})", flush=True)
+              f"(success {result.success_rate:.1%}; {result.lengths[result.successes].mean():.2f} over the solved "
+              "episodes)", flush=True)
         if result.mean_length <= target:
             print(f"solved: mean length {result.mean_length:.2f} ≤ {target:.2f} after {model.num_episodes:,} episodes, "
                   f"{train_seconds / 60:.1f} min of training ({wall:.1f} min with evaluations)")

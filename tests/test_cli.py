@@ -43,7 +43,8 @@ def test_train_evaluate_plot_gif(tmp_path, capsys):
 
 def test_train_by_episodes(tmp_path):
     run = tmp_path / "run"
-    assert main(["train", "--episodes", "300", "--log-dir", str(run), *TINY]) == 0
+    assert main(["train", "--episodes", "300", "--log-dir", str(run), "--recurrent", *TINY]) == 0
+    assert DiffComm.load(run / "model.pt").recurrent  # a GRU actor on the hidden-goal task, on request
     curve = read_curve(run / "curve.csv")
     assert 300 <= curve["episodes"][-1] < 400 and curve["episodes"][-2] < 300
     assert json.loads((run / "summary.json").read_text())["episodes_trained"] == curve["episodes"][-1]
