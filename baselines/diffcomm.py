@@ -35,6 +35,7 @@ from wrappers.vector import VectorCommChannel
 __all__ = ["DiffComm"]
 
 EPISODE_STATS_WINDOW = 100
+EXECUTION_STREAM = 1  # mixed with the seed for predict()'s sampling
 
 
 @dataclass
@@ -229,6 +230,9 @@ class DiffComm:
         )
         self.key = SharedKey(self.seed)
         self.generator = torch.Generator().manual_seed(self.seed)
+        # predict() samples from a stream of its own, so evaluating between updates leaves training unchanged
+        execution_seed = np.random.SeedSequence([self.seed, EXECUTION_STREAM]).generate_state(1, np.uint64)[0]
+        self.execution_generator = torch.Generator().manual_seed(int(execution_seed))
         self._vantage_planes = vantage_plane_index(k)
         self._others = torch.from_numpy(sender_index(k).astype(np.int64))
         self._episode_stats: collections.deque = collections.deque(maxlen=EPISODE_STATS_WINDOW)
@@ -249,8 +253,9 @@ class DiffComm:
         """(W, 2K, S, S) global states → (W, K, 2K, S, S), each agent's own planes first."""
         return torch.from_numpy(state[:, self._vantage_planes])
 
-    def _sample(self, logits: torch.Tensor) -> torch.Tensor:
-        return torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=self.generator).squeeze(1)
+    def _sample(self, logits: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        generator = self.generator if generator is None else generator
+        return torch.multinomial(torch.softmax(logits, dim=-1), 1, generator=generator).squeeze(1)
 
     def _values(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Critic values (…, K) of vantage states (…, K, 2K, S, S) given every agent's actions (…, K)."""
@@ -541,7 +546,7 @@ class DiffComm:
             hidden = (hidden.reshape(n, k, -1) * keep[:, None, None]).reshape(n * k, -1)
         logits, raw, hidden = self.actor(torch.from_numpy(grid).reshape(n * k, *grid.shape[2:]),
                                          messages_in.reshape(n * k, -1), hidden)
-        actions = logits.argmax(-1) if deterministic else self._sample(logits)
+        actions = logits.argmax(-1) if deterministic else self._sample(logits, self.execution_generator)
         z = est.head(raw.reshape(n, k, -1))
         bits = est.encode(z, KeyContext(self.key, state.episode, state.step, training=False))
         message = np.zeros((n, k, self.env.message_bits), dtype=bool) if bits is None else bits

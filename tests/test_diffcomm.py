@@ -120,6 +120,16 @@ def test_bad_lr_decay_is_refused(value, error):
         small_model(lr_decay=value)
 
 
+def test_evaluating_between_updates_leaves_training_unchanged():
+    plain, evaluated = small_model(), small_model()
+    plain.learn(256).learn(256, reset_num_timesteps=False)
+    evaluated.learn(256)
+    evaluate(evaluated, "commgrid/HiddenGoalComm-v0", n_episodes=8, **TINY)
+    evaluated.learn(256, reset_num_timesteps=False)
+    for a, b in zip(plain.actor.parameters(), evaluated.actor.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+
+
 def test_actor_is_decentralised():
     """An agent's action depends on its own observation and received bits only, not on the other's observation."""
     model = small_model("dither")
