@@ -66,10 +66,10 @@ def main(args: Args) -> None:
         result = evaluate(model, args.env_id, n_episodes=args.eval_episodes, seed=args.seed + 1000,
                           message_bits=model.env.message_bits)
         wall = (time.perf_counter() - start) / 60
+        solved_mean = result.lengths[result.successes].mean() if result.successes.any() else float("nan")
         print(f"{model.num_timesteps:>10,} env-steps  {model.num_episodes:>8,} episodes  {wall:5.1f} min  "
               f"mean length {result.mean_length:6.2f} ± {result.std_length / args.eval_episodes**0.5:.2f} "
-              f"(success {result.success_rate:.1%}; {result.lengths[result.successes].mean():.2f} over the solved "
-              "episodes)", flush=True)
+              f"(success {result.success_rate:.1%}; {solved_mean:.2f} over the solved episodes)", flush=True)
         if result.mean_length <= target:
             print(f"solved: mean length {result.mean_length:.2f} ≤ {target:.2f} after {model.num_episodes:,} episodes, "
                   f"{train_seconds / 60:.1f} min of training ({wall:.1f} min with evaluations)")

@@ -405,8 +405,7 @@ class NoisyChannel(BaseParallelWrapper):
 
     def _transmit(self, sent: np.ndarray, senders: np.ndarray, observations: Mapping[Any, Any]) -> np.ndarray:
         distance = self._link_distances(observations, senders) if self.noise.requires_distance else None
-        active = None if np.count_nonzero(senders) == len(senders) else senders[None]
-        received = deliver(sent[None], self.noise, self._rng, distance, active)[0]
+        received = deliver(sent[None], self.noise, self._rng, distance, senders[None])[0]
         self._corrupted = (received != deliver(sent[None])[0]).sum(axis=1).tolist()
         return received
 

@@ -203,5 +203,6 @@ def deliver(
         sender_active = np.asarray(sender_active, dtype=bool)
         if sender_active.shape != sent.shape[:-1]:
             raise ValueError(f"sender_active must have shape {sent.shape[:-1]}, got {sender_active.shape}")
-        links = links & route(sender_active[..., None])
+        if np.count_nonzero(sender_active) < sender_active.size:  # nothing to silence when every sender acted
+            links = links & route(sender_active[..., None])
     return links.reshape(*links.shape[:-2], links.shape[-2] * links.shape[-1])
