@@ -10,16 +10,38 @@ Conventions: a cell is the flat index ``row * size + col``; actions are 0 stay, 
 
 from __future__ import annotations
 
+import functools
 import numbers
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["ACTION_NAMES", "MOVES", "GridWorld", "RewardConfig", "StepResult", "make_world", "sender_index"]
+__all__ = [
+    "ACTION_NAMES",
+    "MOVES",
+    "GridWorld",
+    "JointMoves",
+    "RewardConfig",
+    "StepResult",
+    "apply_moves",
+    "joint_moves",
+    "make_world",
+    "move_codes",
+    "move_table",
+    "padded_cells",
+    "relative_rewards",
+    "sender_index",
+    "step_rewards",
+]
 
 ACTION_NAMES = ("stay", "north", "east", "south", "west")
 MOVES = np.array([[0, 0], [-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int64)
+MOVES.setflags(write=False)
+NUM_ACTIONS = len(MOVES)
+# a move code packs (cell, action, moved) as (padded cell * 5 + action) * 2 + moved, see move_codes
+_CODES_PER_CELL = 2 * NUM_ACTIONS
 
 
 def sender_index(num_agents: int) -> np.ndarray:
@@ -54,6 +76,201 @@ def check_real(name: str, value: object) -> float:
     return float(value)
 
 
+@functools.lru_cache(maxsize=16)
+def move_table(size: int) -> np.ndarray:
+    """Return the read-only (size², 5) table of the cell each action leads to; a move off the grid stays put.
+
+    Args:
+        size: the side of the square grid.
+
+    Example:
+        >>> move_table(3)[0].tolist()  # from the top-left corner: stay, north, east, south, west
+        [0, 0, 1, 3, 0]
+    """
+    rows, cols = np.divmod(np.arange(size * size), size)
+    target_rows = rows[:, None] + MOVES[:, 0]
+    target_cols = cols[:, None] + MOVES[:, 1]
+    on_grid = (target_rows >= 0) & (target_rows < size) & (target_cols >= 0) & (target_cols < size)
+    table = np.where(on_grid, target_rows * size + target_cols, np.arange(size * size)[:, None])
+    table.setflags(write=False)
+    return table
+
+
+def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Move agents one at a time in agent order; a move off the grid or onto an occupied cell is blocked.
+
+    This is the one statement of the movement rule: :class:`GridWorld` calls it, or a table tabulated from it
+    (:func:`joint_moves`), and the oracle simulates with it. Inputs are not validated.
+
+    Args:
+        moves: the (cells, 5) table of :func:`move_table`.
+        pos: (W, K) distinct cells per world.
+        actions: (W, K) actions in [0, 5).
+
+    Returns:
+        The new (W, K) cells.
+
+    Example:
+        >>> apply_moves(move_table(3), np.array([[0, 1]]), np.array([[2, 2]])).tolist()  # agent 0 is blocked by 1
+        [[0, 2]]
+    """
+    targets = moves[pos, actions]
+    moved = pos.copy()
+    num_agents = pos.shape[1]
+    for i in range(num_agents):
+        others = moved[:, np.arange(num_agents) != i]  # agents before i where they went, after i where they are
+        free = (targets[:, i] != pos[:, i]) & (targets[:, i, None] != others).all(axis=1)
+        moved[:, i] = np.where(free, targets[:, i], pos[:, i])
+    return moved
+
+
+@functools.lru_cache(maxsize=16)
+def padded_cells(size: int) -> np.ndarray:
+    """Return each cell's index on a grid of row stride ``2 * size - 1`` (read-only, (size²,) int64).
+
+    The difference of two padded cells identifies their (Δrow, Δcol) uniquely, since |Δcol| < size; the reward
+    table (:func:`relative_rewards`) is indexed by it.
+
+    Example:
+        >>> padded_cells(3).tolist()
+        [0, 1, 2, 5, 6, 7, 10, 11, 12]
+    """
+    rows, cols = np.divmod(np.arange(size * size), size)
+    padded = rows * (2 * size - 1) + cols
+    padded.setflags(write=False)
+    return padded
+
+
+def move_codes(size: int, pos: np.ndarray, actions: np.ndarray, moved: np.ndarray) -> np.ndarray:
+    """Pack where each agent stood, what it did and whether it changed cell: ``(padded cell * 5 + action) * 2 + moved``.
+
+    With the padded cell of the agent's goal, the code indexes the reward (:func:`relative_rewards`).
+
+    Args:
+        size: the side of the grid.
+        pos: cells before the move, any shape.
+        actions: the actions, shaped like ``pos``.
+        moved: bools, shaped like ``pos``.
+
+    Example:
+        >>> move_codes(3, np.array([4]), np.array([2]), np.array([True])).tolist()  # cell 4 is padded 6
+        [65]
+    """
+    return (padded_cells(size)[pos] * NUM_ACTIONS + actions) * 2 + moved
+
+
+def step_rewards(
+    rewards: RewardConfig, actions: np.ndarray, moved: np.ndarray, d_before: np.ndarray, d_after: np.ndarray
+) -> np.ndarray:
+    """The reward rule: one agent's reward for one step, elementwise over any shape (float32).
+
+    Staying is ``goal_reward`` on the goal and ``idle_penalty`` elsewhere; a move that left the agent where it was is
+    ``blocked_penalty``; a move onto the goal is ``goal_reward``; any other move is
+    ``move_penalty + progress_bonus * (d_before - d_after)``, d the Manhattan distance to the goal.
+
+    Args:
+        rewards: the constants.
+        actions: the actions taken.
+        moved: whether the agent changed cell.
+        d_before: the distance to the goal before the step.
+        d_after: the distance after it.
+
+    Example:
+        >>> step_rewards(RewardConfig(), np.array([0, 1, 2]), np.array([False, False, True]),
+        ...              np.array([3, 3, 3]), np.array([3, 3, 2])).astype(float).round(2).tolist()
+        [-0.4, -0.4, -0.1]
+    """
+    on_goal = d_after == 0
+    move = np.where(on_goal, rewards.goal_reward, rewards.move_penalty + rewards.progress_bonus * (d_before - d_after))
+    stay = np.where(on_goal, rewards.goal_reward, rewards.idle_penalty)
+    return np.where(moved, move, np.where(actions == 0, stay, rewards.blocked_penalty)).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=16)
+def relative_rewards(size: int, rewards: RewardConfig) -> np.ndarray:
+    """Tabulate :func:`step_rewards` by move code relative to the goal (read-only float32).
+
+    The reward of an agent with move code ``c`` (:func:`move_codes`) whose goal has padded cell ``g`` is
+    ``table[c - 10 * g + 10 * (size - 1) * 2 * size]``: the entry of its (Δrow, Δcol) to the goal, action and
+    ``moved``. There are ``(2 * size - 1)**2 * 10`` entries.
+
+    Args:
+        size: the side of the grid.
+        rewards: the constants.
+
+    Example:
+        >>> table = relative_rewards(3, RewardConfig())
+        >>> goal, code = padded_cells(3)[8], move_codes(3, np.array([4]), np.array([2]), np.array([True]))
+        >>> table[code - 10 * goal + 10 * 2 * 2 * 3].astype(float).round(2).tolist()  # east from the centre to a corner
+        [-0.1]
+    """
+    span = 2 * size - 1
+    delta_row, delta_col, action, moved = np.meshgrid(
+        np.arange(span) - (size - 1), np.arange(span) - (size - 1), np.arange(NUM_ACTIONS), [False, True],
+        indexing="ij",
+    )
+    d_before = np.abs(delta_row) + np.abs(delta_col)
+    d_after = np.abs(delta_row + moved * MOVES[action, 0]) + np.abs(delta_col + moved * MOVES[action, 1])
+    table = step_rewards(rewards, action, moved, d_before, d_after).reshape(-1)
+    table.setflags(write=False)
+    return table
+
+
+class JointMoves(NamedTuple):
+    """:func:`apply_moves` tabulated over every joint position and joint action of K agents on one grid.
+
+    A joint position ``p`` (the K cells as digits in base size², agent 0 most significant) and a joint action ``a``
+    (the K actions in base 5) index the entry ``p * 5**K + a``.
+
+    Args:
+        next_row: (P·A,) int64, the entry's next joint position times ``5**K`` (the row of the next step).
+        next_pos: (P·A, K) int64, the cells after the move.
+        move_code: (P·A, K) int64, every agent's :func:`move_codes`.
+        cell_weights: (K,) int64, a joint position is ``pos @ cell_weights``.
+        action_weights: (K,) int64, a joint action is ``actions @ action_weights``.
+    """
+
+    next_row: np.ndarray
+    next_pos: np.ndarray
+    move_code: np.ndarray
+    cell_weights: np.ndarray
+    action_weights: np.ndarray
+
+    @property
+    def num_joint_actions(self) -> int:
+        """A = 5**K."""
+        return NUM_ACTIONS ** len(self.action_weights)
+
+
+@functools.lru_cache(maxsize=4)
+def joint_moves(size: int, num_agents: int) -> JointMoves:
+    """Tabulate :func:`apply_moves` for ``num_agents`` on a ``size`` × ``size`` grid (shared, read-only arrays).
+
+    There are ``size**(2K) * 5**K`` entries; the table pays off when that is small (10×10 and 2 agents: 250,000).
+
+    Args:
+        size: the side of the grid.
+        num_agents: K.
+
+    Example:
+        >>> table = joint_moves(3, 2)
+        >>> entry = (0 * 9 + 1) * 25 + 2 * 5 + 2  # agents on cells 0 and 1, both move east
+        >>> table.next_pos[entry].tolist()
+        [0, 2]
+    """
+    cells, actions = size * size, NUM_ACTIONS**num_agents
+    cell_weights = cells ** np.arange(num_agents - 1, -1, -1)
+    action_weights = NUM_ACTIONS ** np.arange(num_agents - 1, -1, -1)
+    pos = np.repeat(np.arange(cells**num_agents)[:, None] // cell_weights % cells, actions, axis=0)
+    joint_actions = np.tile(np.arange(actions)[:, None] // action_weights % NUM_ACTIONS, (cells**num_agents, 1))
+    next_pos = apply_moves(move_table(size), pos, joint_actions)
+    codes = move_codes(size, pos, joint_actions, next_pos != pos)
+    table = JointMoves(next_pos @ cell_weights * actions, next_pos, codes, cell_weights, action_weights)
+    for array in table:
+        array.setflags(write=False)
+    return table
+
+
 @dataclass(frozen=True)
 class RewardConfig:
     """Per-step reward constants of one agent (the original code's values by default).
@@ -82,27 +299,41 @@ class RewardConfig:
 
 
 class StepResult:
-    """What one batched step returns.
+    """What one batched step returns; per-agent views are computed when asked for.
 
     Args:
-        rewards: (B, K) float32 rewards (the team sum for every agent when rewards are shared).
+        agent_rewards: (B, K) float32, every agent's own reward r_i.
+        team_rewards: (B,) float32, Σ_i r_i.
+        shared: whether every agent receives the team sum (:attr:`rewards`).
         terminated: (B,) bool, every agent stands on its goal.
         truncated: (B,) bool, the step count reached ``max_cycles`` without termination.
-        team_rewards: (B,) float32, Σ_i r_i of the unshared rewards.
         actions: (B, K) the actions taken.
-        moved: (B, K) bool, the agent changed cell.
+        move_code: (B, K) int64 :func:`move_codes` of the step.
     """
 
-    __slots__ = ("actions", "moved", "rewards", "team_rewards", "terminated", "truncated")
+    __slots__ = ("actions", "agent_rewards", "move_code", "shared", "team_rewards", "terminated", "truncated")
 
-    def __init__(self, rewards: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, team_rewards: np.ndarray,
-                 actions: np.ndarray, moved: np.ndarray) -> None:
-        self.rewards = rewards
+    def __init__(self, agent_rewards: np.ndarray, team_rewards: np.ndarray, shared: bool, terminated: np.ndarray,
+                 truncated: np.ndarray, actions: np.ndarray, move_code: np.ndarray) -> None:
+        self.agent_rewards = agent_rewards
+        self.team_rewards = team_rewards
+        self.shared = shared
         self.terminated = terminated
         self.truncated = truncated
-        self.team_rewards = team_rewards
         self.actions = actions
-        self.moved = moved
+        self.move_code = move_code
+
+    @property
+    def rewards(self) -> np.ndarray:
+        """(B, K) float32: the team sum for every agent when rewards are shared, else each agent's own."""
+        if self.shared:
+            return np.repeat(self.team_rewards[:, None], self.agent_rewards.shape[1], axis=1)
+        return self.agent_rewards
+
+    @property
+    def moved(self) -> np.ndarray:
+        """(B, K) bool, the agent changed cell."""
+        return (self.move_code & 1).astype(bool)
 
     @property
     def blocked(self) -> np.ndarray:
@@ -110,7 +341,7 @@ class StepResult:
         return (self.actions != 0) & ~self.moved
 
 
-_VIEWS = ("_obs_flat", "_goal_distance_flat", "_goal_code_flat", "_move_flat")
+_VIEWS = ("_obs_flat", "_joint", "_reward_table")
 
 
 class GridWorld(ABC):
@@ -129,6 +360,8 @@ class GridWorld(ABC):
     """
 
     min_agents: int = 1
+    joint_table_limit: int = 1 << 20
+    """Worlds whose joint-move table (:func:`joint_moves`) has at most this many entries step by table lookup."""
 
     def __init__(
         self,
@@ -158,14 +391,7 @@ class GridWorld(ABC):
         self.shared_reward = bool(shared_reward)
 
         n_cells = self.size**2
-        rows, cols = np.divmod(np.arange(n_cells), self.size)
-        target_rows = rows[:, None] + MOVES[:, 0]
-        target_cols = cols[:, None] + MOVES[:, 1]
-        on_grid = (target_rows >= 0) & (target_rows < self.size) & (target_cols >= 0) & (target_cols < self.size)
-        # an off-grid move targets the agent's own cell, which the occupancy test then blocks
-        self.move_table = np.where(on_grid, target_rows * self.size + target_cols, np.arange(n_cells)[:, None])
-        self.distance_table = (np.abs(rows[:, None] - rows) + np.abs(cols[:, None] - cols)).astype(np.int64)
-        self._reward_table = self._build_reward_table()
+        self.move_table = move_table(self.size)
 
         b, k = self.num_worlds, self.num_agents
         self.pos = np.zeros((b, k), dtype=np.int64)
@@ -176,55 +402,34 @@ class GridWorld(ABC):
         self._world_offset = np.arange(b)[:, None] * (k * self.num_planes * n_cells)
         self._observer_offset = (np.arange(k) * (self.num_planes * n_cells))[:, None]
         self._own_plane_base = self._world_offset + self._observer_offset[:, 0]
-        # the hot path works on cells of one occupancy grid over all worlds: world * n_cells + cell
-        self._cell_base = np.repeat(np.arange(b)[:, None] * n_cells, k, axis=1)
-        self._cells = np.zeros((b, k), dtype=np.int64)
-        self._occupied = np.zeros(b * n_cells, dtype=bool)
-        # per (world, agent) and cell: the Manhattan distance to the agent's goal, and the reward-table code of
-        # arriving there (3 on the goal, minus the distance), see _build_reward_table
-        self._goal_distance = np.zeros((b * k, n_cells), dtype=np.int64)
-        self._goal_code = np.zeros((b * k, n_cells), dtype=np.int64)
-        self._goal_distance_base = np.arange(b * k).reshape(b, k) * n_cells
-        self._distance = np.zeros((b, k), dtype=np.int64)
-        # numpy takes 0-d array operands faster than Python scalars
-        self._five = np.array(len(MOVES))
-        self._six = np.array(6)
-        self._zero, self._one = np.array(0), np.array(1)
+        # per (world, agent): what turns a move code into the index of the reward table (see relative_rewards)
+        self._goal_offset = np.zeros((b, k), dtype=np.int64)
+        # the joint-move table's row of every world's current and goal positions (when the table is used)
+        self._uses_joint_table = n_cells**k * NUM_ACTIONS**k <= self.joint_table_limit
+        self._row = np.zeros(b, dtype=np.int64)
+        self._goal_row = np.zeros(b, dtype=np.int64)
+        # numpy takes 0-d array operands faster than Python scalars; in-place ufuncs on their own input are slower
+        # than fresh arrays, so the hot path rebinds its state arrays
+        self._one = np.array(1)
         self._max_cycles = np.array(self.max_cycles)
-        self._action_code = np.array([1] + [7] * (len(MOVES) - 1))
         self._ones = np.ones(k, dtype=np.float32)
-        self._agent_ones = np.ones(k, dtype=np.int64)
-        self._team_sum = np.ones((k, k), dtype=np.float32)
         self._make_views()
 
     def _make_views(self) -> None:
-        """Flat views of the state arrays, written through in the hot paths; rebuilt after unpickling."""
+        """Flat views of the state arrays, written through in the hot paths, and the shared tables; rebuilt after
+        unpickling."""
         self._obs_flat = self.obs.reshape(-1)
-        self._goal_distance_flat = self._goal_distance.reshape(-1)
-        self._goal_code_flat = self._goal_code.reshape(-1)
-        self._move_flat = self.move_table.reshape(-1)
+        self._joint = joint_moves(self.size, self.num_agents) if self._uses_joint_table else None
+        self._reward_table = relative_rewards(self.size, self.rewards)
 
     def __getstate__(self) -> dict:
-        # pickling a view stores a copy, which would detach it from its array: drop the views, rebuild on load
+        # pickling a view stores a copy, which would detach it from its array, and the move table is shared and
+        # large: drop them, rebuild on load
         return {key: value for key, value in self.__dict__.items() if key not in _VIEWS}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._make_views()
-
-    def _build_reward_table(self) -> np.ndarray:
-        """Rewards indexed by ``(kind * 2 + on_goal) * 3 + Δd + 1``; kind 0 stay, 1 blocked, 2 moved.
-
-        :meth:`step` adds that index from three parts: ``6 * moving + 1`` from the action, ``6 * moved``, and
-        ``d_before + 3 * on_goal - d_after`` from the distance before and the goal code of the cell reached.
-        """
-        cfg = self.rewards
-        table = np.empty((3, 2, 3), dtype=np.float32)
-        table[0] = [[cfg.idle_penalty] * 3, [cfg.goal_reward] * 3]
-        table[1] = cfg.blocked_penalty
-        table[2, 0] = cfg.move_penalty + cfg.progress_bonus * np.arange(-1, 2)
-        table[2, 1] = cfg.goal_reward
-        return table.reshape(-1)
 
     @property
     @abstractmethod
@@ -294,17 +499,14 @@ class GridWorld(ABC):
         self._place(pos.astype(np.int64), goal.astype(np.int64), worlds)
 
     def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray) -> None:
-        k = self.num_agents
         self.pos[worlds] = pos
         self.goal[worlds] = goal
         self.steps[worlds] = 0
-        self._occupied.reshape(self.num_worlds, -1)[worlds] = False
-        self._occupied[self._cell_base[worlds] + pos] = True
-        goal_distance = self.distance_table[goal]
-        self._goal_distance.reshape(self.num_worlds, k, -1)[worlds] = goal_distance
-        self._goal_code.reshape(self.num_worlds, k, -1)[worlds] = 3 * (goal_distance == 0) - goal_distance
-        self._cells[worlds] = self._cell_base[worlds] + pos
-        self._distance[worlds] = np.take_along_axis(goal_distance, pos[:, :, None], axis=2)[:, :, 0]
+        self._goal_offset[worlds] = _CODES_PER_CELL * ((self.size - 1) * 2 * self.size - padded_cells(self.size)[goal])
+        if self._joint is not None:
+            row_weights = self._joint.cell_weights * self._joint.num_joint_actions
+            self._row[worlds] = pos @ row_weights
+            self._goal_row[worlds] = goal @ row_weights
         self.obs[worlds] = 0.0
         self._write_reset_obs(worlds)
 
@@ -315,37 +517,26 @@ class GridWorld(ABC):
             actions: (B, K) integer actions in [0, 5); validated by the faces.
 
         Returns:
-            The step's rewards, terminations, truncations and blocked moves.
+            The step's rewards, terminations, truncations and move codes.
         """
-        prev_pos = self.pos.copy()
-        cells = self._cells
-        prev_cells = cells.copy()
-        targets = self._move_flat[prev_pos * self._five + actions]
-        targets += self._cell_base
-        occupied = self._occupied
-        for i in range(self.num_agents):
-            target, start = targets[:, i], prev_cells[:, i]
-            arrived = np.where(occupied[target], start, target)
-            occupied[start] = False
-            occupied[arrived] = True
-            cells[:, i] = arrived
-        pos = np.subtract(cells, self._cell_base, out=self.pos)
-        at = self._goal_distance_base + pos
-        dist_after = self._goal_distance_flat[at]
-        moved = cells != prev_cells
-        index = self._action_code[actions] + moved * self._six + self._distance + self._goal_code_flat[at]
-        rewards = self._reward_table[index]
-        self._distance = dist_after
-        if self.shared_reward:
-            rewards = rewards @ self._team_sum
-            team_rewards = rewards[:, 0]
+        prev_pos = self.pos
+        joint = self._joint
+        if joint is not None:
+            entry = actions.dot(joint.action_weights) + self._row
+            self._row = row = joint.next_row[entry]
+            self.pos = pos = joint.next_pos.take(entry, axis=0)
+            codes = joint.move_code.take(entry, axis=0)
+            terminated = row == self._goal_row
         else:
-            team_rewards = rewards @ self._ones
-        terminated = dist_after @ self._agent_ones == self._zero
-        steps = np.add(self.steps, self._one, out=self.steps)
-        truncated = (steps >= self._max_cycles) & ~terminated
+            self.pos = pos = apply_moves(self.move_table, prev_pos, actions)
+            codes = move_codes(self.size, prev_pos, actions, pos != prev_pos)
+            terminated = (pos == self.goal).all(axis=1)
+        agent_rewards = self._reward_table[codes + self._goal_offset]
+        self.steps = steps = self.steps + self._one
+        truncated = (steps >= self._max_cycles) > terminated
         self._write_step_obs(prev_pos)
-        return StepResult(rewards, terminated, truncated, team_rewards, actions, moved)
+        return StepResult(agent_rewards, agent_rewards.dot(self._ones), self.shared_reward, terminated, truncated,
+                          actions, codes)
 
     def state(self, worlds: np.ndarray | None = None) -> np.ndarray:
         """Return the global state: for every agent in order its position plane then its goal plane.

@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from commgrid.core import apply_moves, move_table
+
 
 def _read_only(values: list) -> np.ndarray:
     array = np.array(values, dtype=np.int64)
@@ -408,12 +410,7 @@ def resolve_moves(size: int, pos: np.ndarray, actions: np.ndarray) -> np.ndarray
         raise ValueError(f"pos and actions must both have shape (B, K), got {pos.shape} and {actions.shape}")
     if ((actions < 0) | (actions > 4)).any():
         raise ValueError(f"actions must be in 0..4, got {actions[(actions < 0) | (actions > 4)][0]}")
-    moved = pos.copy()
-    for agent in range(pos.shape[1]):
-        targets, on_grid = _neighbours(size, moved[:, agent : agent + 1], actions[:, agent : agent + 1])
-        free = on_grid & (_occupant(moved, targets, on_grid) < 0)
-        moved[:, agent] = np.where(free[:, 0], targets[:, 0], moved[:, agent])
-    return moved
+    return apply_moves(move_table(size), pos.astype(np.int64), actions)
 
 
 def run_oracle(size: int, pos: np.ndarray, goal: np.ndarray, max_cycles: int = 256) -> tuple[np.ndarray, np.ndarray]:

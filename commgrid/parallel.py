@@ -29,9 +29,12 @@ def validate_actions(actions: dict, agents: list[str]) -> list[int]:
     """
     if not isinstance(actions, dict):
         raise TypeError(f"actions must be a dict of agent name to action, got {type(actions).__name__}")
-    if len(actions) != len(agents) or any(agent not in actions for agent in agents):
-        raise ValueError(f"actions must name exactly the live agents {agents}, got {sorted(actions)}")
-    out = [actions[agent] for agent in agents]
+    try:
+        out = [actions[agent] for agent in agents]
+    except KeyError:
+        out = None
+    if out is None or len(actions) != len(agents):
+        raise ValueError(f"actions must name exactly the live agents {agents}, got {sorted(map(str, actions))}")
     for i, action in enumerate(out):
         if type(action) is not int:
             out[i] = action = _as_int_action(agents[i], action)
@@ -106,15 +109,18 @@ class GridParallelEnv(ParallelEnv):
         """Advance one step with an action for every live agent."""
         if not self.agents:
             raise ValueError("step() called with no live agents; call reset() first")
-        action_row = validate_actions(actions, self.agents)
-        result = self.world.step(np.array([action_row]))
+        agents = self.agents
+        result = self.world.step(np.array([validate_actions(actions, agents)]))
         observations = self._observations()
-        rewards = dict(zip(self.agents, result.rewards[0].tolist(), strict=True))
-        terminated = bool(result.terminated[0])
-        truncated = bool(result.truncated[0])
-        terminations = dict.fromkeys(self.agents, terminated)
-        truncations = dict.fromkeys(self.agents, truncated)
-        infos = {agent: {} for agent in self.agents}
+        if result.shared:
+            rewards = dict.fromkeys(agents, result.team_rewards.item())
+        else:
+            rewards = dict(zip(agents, result.agent_rewards[0].tolist()))
+        terminated = result.terminated.item()
+        truncated = result.truncated.item()
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, truncated)
+        infos = {agent: {} for agent in agents}
         if terminated or truncated:
             self.agents = []
         if self.render_mode == "human":
@@ -122,7 +128,7 @@ class GridParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def _observations(self) -> dict[str, np.ndarray]:
-        return dict(zip(self.agents, self.world.obs[0].copy(), strict=True))
+        return dict(zip(self.agents, self.world.obs[0].copy()))
 
     def state(self) -> np.ndarray:
         """The global state: every agent's position plane then goal plane, (2K, size, size) float32."""

@@ -275,13 +275,13 @@ def test_or_with_a_non_model_is_unsupported():
         BitFlip(0.1) | 3
 
 
-@pytest.mark.parametrize("p", [0.0, 1 / 256, 0.05, 0.1, 0.5, 255.5 / 256, 1.0])
-def test_byte_threshold_is_an_exact_bernoulli(p):
-    from wrappers.noise import ByteThreshold, _bernoulli_by_bit
+@pytest.mark.parametrize("p", [0.0, 1 / 65536, 0.05, 0.1, 0.5, 65535.5 / 65536, 1.0])
+def test_draw_threshold_is_an_exact_bernoulli(p):
+    from wrappers.noise import BitDependentBernoulli, DrawThreshold
 
-    threshold = ByteThreshold(p)
-    assert 0 <= threshold.coarse <= 255 and 0.0 <= threshold.fine <= 1.0
-    assert (threshold.coarse + threshold.fine) / 256 == pytest.approx(p, abs=1e-15)
+    threshold = DrawThreshold(p)
+    assert 0 <= threshold.coarse <= 65535 and 0.0 <= threshold.fine <= 1.0
+    assert (threshold.coarse + threshold.fine) / 65536 == pytest.approx(p, abs=1e-15)
     bits = np.zeros(2_000_000, dtype=bool)
-    rate = _bernoulli_by_bit(bits, np.random.default_rng(5), threshold, ByteThreshold(0.0)).mean()
+    rate = BitDependentBernoulli(p, 0.0)(bits, np.random.default_rng(5)).mean()
     assert abs(rate - p) <= 5 * np.sqrt(p * (1 - p) / bits.size) + 1e-12

@@ -3,7 +3,7 @@
 from wrappers.comm import CommChannel, NoisyChannel
 from wrappers.flatten import FlattenComm
 from wrappers.noise import BitFlip, ChannelNoise, Compose, DistanceBitFlip, GilbertElliott, MessageDrop
-from wrappers.routing import deliver, flatten_links, link_distance, route, sender_index, unflatten_links
+from wrappers.routing import corrupt, deliver, flatten_links, link_distance, route, sender_index, unflatten_links
 from wrappers.vector import VectorCommChannel
 
 __all__ = [
@@ -17,6 +17,7 @@ __all__ = [
     "MessageDrop",
     "NoisyChannel",
     "VectorCommChannel",
+    "corrupt",
     "deliver",
     "flatten_links",
     "link_distance",

@@ -41,6 +41,7 @@ Example (the other examples in this module refer to ``env`` and ``Pair`` from he
 
 from __future__ import annotations
 
+import functools
 import numbers
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -51,12 +52,19 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
 from wrappers.noise import ChannelNoise
-from wrappers.routing import DISTANCE_METRICS, deliver, link_distance
+from wrappers.routing import DISTANCE_METRICS, corrupt, deliver, link_distance
 
 ACTION_KEYS = ("action", "message")
 _ACTION_KEY_SET = frozenset(ACTION_KEYS)
+_ZERO_ONE_BYTES = b"\x00\x01"
 NOISE_SEED_STREAM = 0x636F6D6D  # mixed with the reset seed so the channel's draws differ from the env's
 STRIP_BACKGROUND = 128
+
+
+@functools.lru_cache(maxsize=16)
+def _not_lowest_bit(dtype: np.dtype) -> np.ndarray:
+    """0-d array of ``dtype`` with every bit but the lowest set: ``x & it`` is zero exactly for x in {0, 1}."""
+    return np.array(~1, dtype=np.int64).astype(dtype)
 
 
 def _draw_bit_strip(bits: np.ndarray, width: int) -> np.ndarray:
@@ -77,7 +85,21 @@ def _stack_under(frame: np.ndarray, strip: np.ndarray) -> np.ndarray:
     return canvas
 
 
-class CommChannel(BaseParallelWrapper):
+class _ChannelWrapper(BaseParallelWrapper):
+    """A ParallelWrapper that forwards the agent lists as properties (BaseParallelWrapper's ``__getattr__`` is slow)."""
+
+    @property
+    def agents(self) -> list:
+        """The inner env's live agents."""
+        return self.env.agents
+
+    @property
+    def possible_agents(self) -> list:
+        """The inner env's possible agents."""
+        return self.env.possible_agents
+
+
+class CommChannel(_ChannelWrapper):
     """Give every agent a bit-string message action and deliver the other agents' messages in its observation.
 
     Action space of every agent: ``Dict(action=<original>, message=MultiBinary(message_bits))``. Observation space:
@@ -133,8 +155,11 @@ class CommChannel(BaseParallelWrapper):
         )
         self.action_spaces = dict.fromkeys(agents, shared_action_space)
         self.observation_spaces = dict.fromkeys(agents, shared_observation_space)
+        self._agents = agents
         self._sent = np.zeros((len(agents), self.message_bits), dtype=bool)
         self._senders = np.zeros(len(agents), dtype=bool)
+        self._all_senders = np.ones(len(agents), dtype=bool)
+        self._all_senders.setflags(write=False)
 
     def observation_space(self, agent: Any) -> spaces.Dict:
         """The shared ``Dict(observation=..., messages=MultiBinary((K-1)*bits))`` space.
@@ -190,8 +215,8 @@ class CommChannel(BaseParallelWrapper):
             >>> obs, infos = env.reset(seed=0)  # doctest: +SKIP
         """
         observations, infos = self.env.reset(seed=seed, options=options)
-        self._sent[:] = False
-        self._senders[:] = False
+        self._sent = np.zeros(self._sent.shape, dtype=bool)
+        self._senders = np.zeros(self._senders.shape, dtype=bool)
         return self._with_messages(observations, deliver(self._sent[None])[0]), infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
@@ -216,8 +241,8 @@ class CommChannel(BaseParallelWrapper):
         """
         return self._step(actions, self._deliver)
 
-    def _deliver(self, sent: np.ndarray, senders: np.ndarray, observations: Mapping[Any, Any]) -> np.ndarray:
-        return deliver(sent[None])[0]
+    def _deliver(self, sent: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
+        return deliver(sent)
 
     def _step(
         self,
@@ -227,11 +252,53 @@ class CommChannel(BaseParallelWrapper):
         """Step the inner env with the action parts and carry the messages with ``transmit``.
 
         ``transmit(sent, senders, observations)`` gets the bool ``(K, bits)`` messages, the bool ``(K,)`` senders
-        and the inner observations after the step, and returns the bool ``(K, (K-1)*bits)`` deliveries.
+        (None when every agent sent) and the inner observations after the step, and returns the bool
+        ``(K, (K-1)*bits)`` deliveries.
         """
-        if not isinstance(actions, Mapping):
+        if not isinstance(actions, dict) and not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         live_agents = self.env.agents
+        parts = self._split_every_action(actions, live_agents)
+        if parts is None:  # not one valid action per agent in order: check one by one, which also names the error
+            parts = self._split_some_actions(actions, live_agents)
+        inner_actions, sent, senders = parts
+        observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
+        self._sent, self._senders = sent, self._all_senders if senders is None else senders
+        received = transmit(sent, senders, observations)
+        return self._with_messages(observations, received), rewards, terminations, truncations, infos
+
+    def _split_every_action(
+        self, actions: Mapping[Any, Any], live_agents: list
+    ) -> tuple[dict, np.ndarray, np.ndarray] | None:
+        """The fast path: every possible agent acts, in order, with well-formed actions; None otherwise."""
+        if list(actions) != self._agents or len(live_agents) != len(self._agents):
+            return None
+        for action in actions.values():
+            if type(action) is not dict or action.keys() != _ACTION_KEY_SET:
+                return None
+        try:
+            messages = np.array([action["message"] for action in actions.values()])
+        except (TypeError, ValueError):  # ragged or not numeric: the slow path says which
+            return None
+        if messages.shape != self._sent.shape:
+            return None
+        kind = messages.dtype.kind
+        if kind == "b":
+            sent = messages
+        elif kind in "iu" and messages.itemsize == 1:
+            if messages.tobytes().translate(None, _ZERO_ONE_BYTES):  # a byte other than 0 and 1 is left
+                return None
+            sent = messages.view(np.bool_)
+        elif kind in "iu" and not np.count_nonzero(messages & _not_lowest_bit(messages.dtype)):
+            sent = messages != 0
+        else:
+            return None
+        inner_actions = {agent: action["action"] for agent, action in actions.items()}
+        return inner_actions, sent, None
+
+    def _split_some_actions(
+        self, actions: Mapping[Any, Any], live_agents: list
+    ) -> tuple[dict, np.ndarray, np.ndarray]:
         sent = np.zeros(self._sent.shape, dtype=bool)
         senders = np.zeros(self._senders.shape, dtype=bool)
         inner_actions = {}
@@ -241,10 +308,7 @@ class CommChannel(BaseParallelWrapper):
             index = self._agent_index[agent]
             inner_actions[agent], sent[index] = self._split_action(agent, action)
             senders[index] = True
-        observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
-        self._sent, self._senders = sent, senders
-        received = transmit(sent, senders, observations)
-        return self._with_messages(observations, received), rewards, terminations, truncations, infos
+        return inner_actions, sent, senders
 
     def _split_action(self, agent: Any, action: Any) -> tuple[Any, np.ndarray]:
         if not isinstance(action, Mapping):
@@ -275,9 +339,10 @@ class CommChannel(BaseParallelWrapper):
         return action["action"], message
 
     def _with_messages(self, observations: Mapping[Any, Any], received: np.ndarray) -> dict:
-        received = received.view(np.int8)
+        rows = received.view(np.int8)
+        index = self._agent_index
         return {
-            agent: {"observation": observation, "messages": received[self._agent_index[agent]]}
+            agent: {"observation": observation, "messages": rows[index[agent]]}
             for agent, observation in observations.items()
         }
 
@@ -303,7 +368,7 @@ class CommChannel(BaseParallelWrapper):
         return frame
 
 
-class NoisyChannel(BaseParallelWrapper):
+class NoisyChannel(_ChannelWrapper):
     """Corrupt the messages a :class:`CommChannel` delivers, every sender->receiver link independently.
 
     The channel draws from its own ``np.random.Generator``, seeded at ``reset(seed)`` from ``seed`` mixed with a fixed
@@ -351,7 +416,11 @@ class NoisyChannel(BaseParallelWrapper):
         self.noise = noise
         self.distance_metric = distance_metric
         self._agent_index = {agent: index for index, agent in enumerate(env.possible_agents)}
-        self._link_shape = (1, len(self._agent_index), len(self._agent_index) - 1)
+        num_agents = len(self._agent_index)
+        self._link_shape = (num_agents, num_agents - 1)
+        # counts the flipped bits of each receiver's (K-1)*bits row; uint8 arithmetic when a count fits in it
+        row_bits = (num_agents - 1) * env.message_bits
+        self._count_weights = np.ones(row_bits, dtype=np.uint8 if row_bits < 256 else np.int64)
         self._rng: np.random.Generator | None = None
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
@@ -400,25 +469,32 @@ class NoisyChannel(BaseParallelWrapper):
         if self._rng is None:
             raise RuntimeError("NoisyChannel.step called before reset()")
         observations, rewards, terminations, truncations, infos = self.env._step(actions, self._transmit)
-        counts = {agent: self._corrupted[self._agent_index[agent]] for agent in observations}
-        return observations, rewards, terminations, truncations, self._with_counts(infos, counts)
+        corrupted, index = self._corrupted, self._agent_index
+        infos = {
+            agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
+            for agent, info in infos.items()
+        }
+        return observations, rewards, terminations, truncations, infos
 
-    def _transmit(self, sent: np.ndarray, senders: np.ndarray, observations: Mapping[Any, Any]) -> np.ndarray:
+    def _transmit(self, sent: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
         distance = self._link_distances(observations, senders) if self.noise.requires_distance else None
-        received = deliver(sent[None], self.noise, self._rng, distance, senders[None])[0]
-        self._corrupted = (received != deliver(sent[None])[0]).sum(axis=1).tolist()
+        clean = deliver(sent)
+        received = corrupt(clean, self.message_bits, self.noise, self._rng, distance, senders)
+        self._corrupted = (received ^ clean).view(np.uint8).dot(self._count_weights).tolist()
         return received
 
-    def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray) -> np.ndarray:
+    def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray | None) -> np.ndarray:
         positions = self.env.unwrapped.agent_positions()
-        needed = set(observations) | {agent for agent, index in self._agent_index.items() if senders[index]}
+        needed = set(observations) | {
+            agent for agent, index in self._agent_index.items() if senders is None or senders[index]
+        }
         missing = sorted(map(str, needed - set(positions)))
         if missing:
             raise ValueError(f"agent_positions() must give the position of {missing}, got {dict(positions)!r}")
         grid = np.zeros((len(self._agent_index), 2), dtype=np.int64)
         for agent, position in positions.items():
             grid[self._agent_index[agent]] = position
-        return link_distance(grid[None], self.distance_metric)
+        return link_distance(grid, self.distance_metric)
 
     @staticmethod
     def _with_counts(infos: Mapping[Any, Any], counts: Mapping[Any, int]) -> dict:

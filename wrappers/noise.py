@@ -24,48 +24,69 @@ def _probability(name: str, value: float) -> float:
     return float(value)
 
 
-class ByteThreshold:
-    """An exact Bernoulli(p) test from one random byte, refined by a uniform draw on the 1-in-256 ties.
+class DrawThreshold:
+    """An exact Bernoulli(p) test from one random 16-bit draw, refined by a uniform draw on the 1-in-65536 ties.
 
-    ``p = (coarse + fine) / 256`` with ``coarse`` an integer in [0, 255] and ``fine`` in [0, 1]: an event happens
-    when the byte is below ``coarse``, or equals it and a uniform draw is below ``fine``. A byte costs a fraction of a
-    float32 draw, and only about 1/256 of the elements need the second draw.
+    ``p = (coarse + fine) / 65536`` with ``coarse`` an integer in [0, 65535] and ``fine`` in [0, 1]: an event happens
+    when the draw is below ``coarse``, or equals it and a uniform draw is below ``fine``. Two random bytes cost a
+    fraction of a float32 draw, and a tie is so rare that small arrays almost never pay for the second draw.
 
     Args:
         p: the probability, in [0, 1].
 
     Example:
-        >>> ByteThreshold(0.1).coarse, round(ByteThreshold(0.1).fine, 3)
-        (25, 0.6)
+        >>> DrawThreshold(0.1).coarse, round(DrawThreshold(0.1).fine, 3)
+        (6553, 0.6)
     """
 
+    levels = 1 << 16
+
     def __init__(self, p: float) -> None:
-        scaled = 256.0 * p
-        self.coarse = min(int(scaled), 255)
+        scaled = self.levels * p
+        self.coarse = min(int(scaled), self.levels - 1)
         self.fine = scaled - self.coarse
 
 
-def _bernoulli_by_bit(
-    bits: np.ndarray, rng: np.random.Generator, if_zero: ByteThreshold, if_one: ByteThreshold
-) -> np.ndarray:
-    """Independent events per element, with probability ``if_one`` where ``bits`` is set and ``if_zero`` elsewhere."""
-    # the bit generator's raw 64-bit words, 8 bytes each: several times cheaper than rng.bytes at every size
-    words = rng.bit_generator.random_raw(-(-bits.size // 8))
-    draws = words.view(np.uint8)[: bits.size].reshape(bits.shape)
-    # the threshold byte of each element: low + bit * (high - low), in uint8 arithmetic modulo 256
-    step = np.array((if_one.coarse - if_zero.coarse) % 256, dtype=np.uint8)
-    coarse = bits.view(np.uint8) * step
-    coarse += np.array(if_zero.coarse, dtype=np.uint8)
-    events = draws < coarse
-    ties = (draws == coarse).reshape(-1).nonzero()[0]
-    if ties.size:
-        fine = np.where(bits.reshape(-1)[ties], if_one.fine, if_zero.fine)
-        events.reshape(-1)[ties] = rng.random(ties.size) < fine
-    return events
+class BitDependentBernoulli:
+    """Independent events per element of a bool array, with one probability where the bit is set and another where
+    it is not, from 16-bit draws (:class:`DrawThreshold`).
+
+    Args:
+        if_zero: the event probability of an unset bit, in [0, 1].
+        if_one: the event probability of a set bit, in [0, 1].
+
+    Example:
+        >>> events = BitDependentBernoulli(0.0, 1.0)(np.array([True, False]), np.random.default_rng(0))
+        >>> events.tolist()
+        [True, False]
+    """
+
+    def __init__(self, if_zero: float, if_one: float) -> None:
+        self.if_zero, self.if_one = DrawThreshold(if_zero), DrawThreshold(if_one)
+        # the threshold of an element is low + bit * (high - low) in uint16 arithmetic modulo 65536 (np.where with
+        # 0-d operands is tens of times slower on large arrays)
+        self._low = np.array(self.if_zero.coarse, dtype=np.uint16)
+        self._step = np.array((self.if_one.coarse - self.if_zero.coarse) % DrawThreshold.levels, dtype=np.uint16)
+
+    def __call__(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Draw the events of ``bits`` (bool, any shape) from ``rng``: a bool array shaped like ``bits``."""
+        size = bits.size
+        # the bit generator's raw 64-bit words, four 16-bit draws each: several times cheaper than rng.bytes
+        draws = rng.bit_generator.random_raw(-(-size // 4)).view(np.uint16)
+        draws = (draws if size % 4 == 0 else draws[:size]).reshape(bits.shape)
+        coarse = bits * self._step  # bool times uint16 is uint16
+        coarse += self._low
+        events = draws < coarse
+        ties = draws == coarse
+        if np.count_nonzero(ties):
+            ties = ties.reshape(-1).nonzero()[0]
+            fine = np.where(bits.reshape(-1)[ties], self.if_one.fine, self.if_zero.fine)
+            events.reshape(-1)[ties] = rng.random(ties.size) < fine
+        return events
 
 
 def _check_bits(bits: np.ndarray) -> None:
-    if not isinstance(bits, np.ndarray) or bits.dtype != np.bool_:
+    if type(bits) is not np.ndarray or bits.dtype != np.bool_:
         raise TypeError(f"bits must be a bool numpy array, got {type(bits).__name__} {getattr(bits, 'dtype', '')}")
     if bits.ndim < 1:
         raise ValueError(f"bits must have a trailing bit axis, got shape {bits.shape}")
@@ -118,7 +139,8 @@ class ChannelNoise:
             >>> BitFlip(1.0)(np.array([True, False]), np.random.default_rng(0)).tolist()
             [False, True]
         """
-        _check_bits(bits)
+        if type(bits) is not np.ndarray or bits.dtype != np.bool_ or bits.ndim < 1:
+            _check_bits(bits)
         return self._corrupt(bits, rng, distance)
 
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
@@ -150,7 +172,7 @@ class BitFlip(ChannelNoise):
     def __init__(self, p01: float, p10: float | None = None):
         self.p01 = _probability("p01", p01)
         self.p10 = self.p01 if p10 is None else _probability("p10", p10)
-        self._thresholds = (ByteThreshold(self.p01), ByteThreshold(self.p10))
+        self._flips = BitDependentBernoulli(self.p01, self.p10)
 
     @property
     def symmetric(self) -> bool:
@@ -158,7 +180,7 @@ class BitFlip(ChannelNoise):
         return self.p01 == self.p10
 
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
-        return bits ^ _bernoulli_by_bit(bits, rng, *self._thresholds)
+        return bits ^ self._flips(bits, rng)
 
     def __repr__(self) -> str:
         return f"BitFlip(p01={self.p01!r}, p10={self.p10!r})"

@@ -33,6 +33,11 @@ def _sender_index(num_agents: int) -> np.ndarray:
     return index
 
 
+@functools.lru_cache(maxsize=64)
+def _flat_sender_index(num_agents: int) -> np.ndarray:
+    return _sender_index(num_agents).reshape(-1)
+
+
 def sender_index(num_agents: int) -> np.ndarray:
     """Which agent sends on each slot of each receiver.
 
@@ -83,7 +88,9 @@ def route(bits: np.ndarray) -> np.ndarray:
     """
     bits = np.asarray(bits)
     _require_agent_axis(bits, "bits", 2)
-    return bits[..., sender_index(bits.shape[-2]), :]
+    num_agents = bits.shape[-2]
+    routed = bits.take(_flat_sender_index(num_agents), axis=-2)
+    return routed.reshape(*bits.shape[:-2], num_agents, num_agents - 1, bits.shape[-1])
 
 
 def flatten_links(links: np.ndarray) -> np.ndarray:
@@ -192,17 +199,50 @@ def deliver(
         >>> deliver(sent).astype(int).tolist()
         [[[0, 1, 1], [1, 0, 1]]]
     """
-    if not isinstance(sent, np.ndarray) or sent.dtype != np.bool_:
+    if type(sent) is not np.ndarray or sent.dtype != np.bool_:
         raise TypeError(f"sent must be a bool numpy array, got {type(sent).__name__} {getattr(sent, 'dtype', '')}")
-    links = sent[..., _sender_index(sent.shape[-2]), :]
+    *leading, num_agents, bits = sent.shape
+    clean = sent.take(_flat_sender_index(num_agents), axis=-2).reshape(*leading, num_agents, (num_agents - 1) * bits)
+    if noise is None and sender_active is None:
+        return clean
+    return corrupt(clean, bits, noise, rng, distance, sender_active)
+
+
+def corrupt(
+    delivered: np.ndarray,
+    message_bits: int,
+    noise: ChannelNoise | None,
+    rng: np.random.Generator | None,
+    distance: np.ndarray | None = None,
+    sender_active: np.ndarray | None = None,
+) -> np.ndarray:
+    """The second half of :func:`deliver`: pass noise-free deliveries through the noise and silence inactive senders.
+
+    Args:
+        delivered: bool ``(N, K, (K-1)*B)``, what :func:`deliver` returns without noise.
+        message_bits: B.
+        noise, rng, distance, sender_active: as for :func:`deliver`.
+
+    Returns:
+        A new bool array shaped like ``delivered``.
+
+    Example:
+        >>> from wrappers.noise import BitFlip
+        >>> clean = deliver(np.array([[1, 0], [0, 0]], dtype=bool))
+        >>> corrupt(clean, 2, BitFlip(1.0), np.random.default_rng(0)).astype(int).tolist()
+        [[1, 1], [0, 1]]
+    """
+    *leading, num_agents, row_bits = delivered.shape
+    link_shape = (*leading, num_agents, row_bits // message_bits, message_bits)
+    links = delivered
     if noise is not None:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator when noise is given, got {rng!r}")
-        links = noise(links, rng, distance)
+        links = noise(delivered.reshape(link_shape), rng, distance)
     if sender_active is not None:
         sender_active = np.asarray(sender_active, dtype=bool)
-        if sender_active.shape != sent.shape[:-1]:
-            raise ValueError(f"sender_active must have shape {sent.shape[:-1]}, got {sender_active.shape}")
+        if sender_active.shape != delivered.shape[:-1]:
+            raise ValueError(f"sender_active must have shape {delivered.shape[:-1]}, got {sender_active.shape}")
         if np.count_nonzero(sender_active) < sender_active.size:  # nothing to silence when every sender acted
-            links = links & route(sender_active[..., None])
-    return links.reshape(*links.shape[:-2], links.shape[-2] * links.shape[-1])
+            links = links.reshape(link_shape) & route(sender_active[..., None])
+    return links.reshape(delivered.shape)

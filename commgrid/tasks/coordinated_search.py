@@ -33,13 +33,15 @@ class CoordinatedSearchWorld(GridWorld):
         rows, cols = np.divmod(np.arange(self.size**2), self.size)
         chebyshev = np.maximum(np.abs(rows[:, None] - rows), np.abs(cols[:, None] - cols))
         self.visible_table = chebyshev <= self.sensor_range
-        self._visible_flat = self.visible_table.reshape(-1)
+        # indexed by goal cell * size² + observer cell (the table is symmetric), as the observation's float32
+        self._visible_values = self.visible_table.astype(np.float32).reshape(-1)
         # per world, fixed within an episode: observer i's m-th goal cell, and where its plane sits in obs
         self._goal_cells = np.zeros((self.num_worlds, k, k), dtype=np.int64)
+        self._goal_visible_base = np.zeros((self.num_worlds, k, k), dtype=np.int64)
         self._goal_obs_index = np.zeros((self.num_worlds, k, k), dtype=np.int64)
         self._pos_obs_base = self.obs_index(self._pos_planes, 0)
+        self._pos_obs_index = np.zeros((self.num_worlds, k, k), dtype=np.int64)  # where the position planes are set
         self._observer_of = np.repeat(np.arange(k)[:, None], k, axis=1)
-        self._plane_size_0d = np.array(self._plane_size)
 
     @property
     def num_planes(self) -> int:
@@ -50,19 +52,24 @@ class CoordinatedSearchWorld(GridWorld):
         pos = self.pos if worlds is None else self.pos[worlds]
         goal_cells = self._goal_cells if worlds is None else self._goal_cells[worlds]
         observer_cells = pos.take(self._observer_of, axis=1)
-        return self._visible_flat[observer_cells * self._plane_size_0d + goal_cells]
+        return self.visible_table.reshape(-1)[goal_cells * self._plane_size + observer_cells]
 
     def _write_reset_obs(self, worlds: np.ndarray) -> None:
         goal_cells = self.goal[worlds][:, self._order]
         self._goal_cells[worlds] = goal_cells
+        self._goal_visible_base[worlds] = goal_cells * self._plane_size
         self._goal_obs_index[worlds] = self.obs_index(self._pos_planes + 1, goal_cells, worlds)
-        self._obs_flat[self.obs_index(self._pos_planes, self.pos[worlds][:, self._order], worlds)] = 1.0
+        pos_obs_index = self.obs_index(self._pos_planes, self.pos[worlds][:, self._order], worlds)
+        self._pos_obs_index[worlds] = pos_obs_index
+        self._obs_flat[pos_obs_index] = 1.0
         self._obs_flat[self._goal_obs_index[worlds]] = self.visible(worlds)
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        self._obs_flat[self._pos_obs_base + prev_pos.take(self._order, axis=1)] = 0.0
-        self._obs_flat[self._pos_obs_base + self.pos.take(self._order, axis=1)] = 1.0
-        self._obs_flat[self._goal_obs_index] = self.visible()
+        self._obs_flat[self._pos_obs_index] = 0.0
+        self._pos_obs_index = pos_obs_index = self._pos_obs_base + self.pos.take(self._order, axis=1)
+        self._obs_flat[pos_obs_index] = 1.0
+        observer_cells = self.pos.take(self._observer_of, axis=1)
+        self._obs_flat[self._goal_obs_index] = self._visible_values[self._goal_visible_base + observer_cells]
 
 
 class CoordinatedSearch(GridParallelEnv):

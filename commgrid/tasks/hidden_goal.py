@@ -22,21 +22,28 @@ class HiddenGoalWorld(GridWorld):
 
     min_agents = 2
 
+    def __init__(self, num_worlds: int, **kwargs) -> None:
+        super().__init__(num_worlds, **kwargs)
+        self._own_index = np.zeros((self.num_worlds, self.num_agents), dtype=np.int64)  # where plane 0 is set
+
     @property
     def num_planes(self) -> int:
         return self.num_agents
 
     def _write_reset_obs(self, worlds: np.ndarray) -> None:
         k = self.num_agents
-        self._obs_flat[self.obs_index(0, self.pos[worlds][:, :, None], worlds)] = 1.0
+        own_index = self.obs_index(0, self.pos[worlds][:, :, None], worlds)[:, :, 0]
+        self._own_index[worlds] = own_index
+        self._obs_flat[own_index] = 1.0
         if k > 1:
             goal_planes = np.broadcast_to(np.arange(1, k), (k, k - 1))
             others_goals = self.goal[worlds][:, sender_index(k)]
             self._obs_flat[self.obs_index(goal_planes, others_goals, worlds)] = 1.0
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        self._obs_flat[self._own_plane_base + prev_pos] = 0.0
-        self._obs_flat[self._own_plane_base + self.pos] = 1.0
+        self._obs_flat[self._own_index] = 0.0
+        self._own_index = own_index = self._own_plane_base + self.pos
+        self._obs_flat[own_index] = 1.0
 
 
 class HiddenGoal(GridParallelEnv):
