@@ -233,6 +233,10 @@ def test_silent_and_departed_senders_fill_their_slots_with_zeros():
         ({"action": 0, "message": np.array([0, 1, 2, 1])}, ValueError, r"only 0 and 1, got values \[2\]"),
         ({"action": 0, "message": np.array([0, -1, 0, 1])}, ValueError, r"got values \[-1\]"),
         ({"action": 0, "message": np.array([0, 255, 0, 1], np.uint8)}, ValueError, r"got values \[255\]"),
+        ({"action": 0, "message": np.array([0, 2, 0, 1], np.int8)}, ValueError, r"got values \[2\]"),
+        ({"action": 0, "message": np.array([0, -1, 0, 1], np.int8)}, ValueError, r"got values \[-1\]"),
+        ({"action": 0, "message": np.array([0, 256, 0, 1], np.int16)}, ValueError, r"got values \[256\]"),
+        ({"action": 0, "message": [0, 1, 1]}, ValueError, r"got shape \(3,\)"),
         ({"action": 0, "message": np.array([0.0, 1.0, 0.0, 1.0])}, TypeError, "float64"),
         ({"action": 0, "message": "0101"}, TypeError, "'0101'"),
         ({"action": 0, "message": [None] * 4}, TypeError, "object"),
@@ -240,7 +244,8 @@ def test_silent_and_departed_senders_fill_their_slots_with_zeros():
         ({"action": 0, "message": np.ones(4, np.int8), "extra": 1}, ValueError, "'extra'"),
         (np.int64(0), TypeError, "int64"),
     ],
-    ids=["short", "2d", "two", "negative", "uint8-255", "float", "str", "object", "missing", "extra", "bare"],
+    ids=["short", "2d", "two", "negative", "uint8-255", "int8-2", "int8-negative", "int16-256", "short-list", "float",
+         "str", "object", "missing", "extra", "bare"],
 )
 def test_bad_actions_are_refused_before_stepping(action, error, match):
     inner = LineWalk(num_agents=2)
@@ -353,6 +358,23 @@ def test_noisy_observations_zero_after_reset_and_counts_in_infos():
     observations, _, _, _, infos = env.step(comm_actions({a: np.ones(4, np.int8) for a in env.agents}))
     assert observations["walker_1"]["messages"].tolist() == [0, 0, 0, 0, 0, 0, 0, 0]
     assert infos["walker_1"]["corrupted_bits"] == 4
+
+
+@pytest.mark.parametrize("dtype", [np.int8, np.uint8, np.int16, np.int64, bool])
+def test_every_message_dtype_delivers_the_same_bits(dtype):
+    env = CommChannel(LineWalk(num_agents=3), message_bits=5)
+    env.reset(seed=0)
+    messages = {"walker_0": [1, 0, 1, 1, 0], "walker_1": [0, 0, 1, 0, 1], "walker_2": [1, 1, 1, 0, 0]}
+    observations, *_ = env.step(comm_actions({a: np.array(m, dtype=dtype) for a, m in messages.items()}))
+    assert observations["walker_1"]["messages"].tolist() == messages["walker_0"] + messages["walker_2"]
+    assert observations["walker_2"]["messages"].dtype == np.int8
+
+
+def test_corrupted_bits_count_rows_longer_than_255_bits():
+    env = NoisyChannel(CommChannel(LineWalk(num_agents=3), 200), BitFlip(1.0))
+    env.reset(seed=0)
+    _, _, _, _, infos = env.step(comm_actions({a: np.zeros(200, np.int8) for a in env.agents}))
+    assert [infos[a]["corrupted_bits"] for a in env.possible_agents] == [400, 400, 400]
 
 
 def test_noisy_channel_rates_end_to_end():
