@@ -73,6 +73,7 @@ class GridParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.world = make_world(self.world_class, 1, **kwargs)
         world = self.world
+        self._world_obs = world.obs[0]  # the world writes its observations in place
         self.possible_agents = [f"agent_{i}" for i in range(world.num_agents)]
         self.agents: list[str] = []
         self._agent_index = {agent: i for i, agent in enumerate(self.possible_agents)}
@@ -83,6 +84,14 @@ class GridParallelEnv(ParallelEnv):
         self.action_spaces = dict.fromkeys(self.possible_agents, action_space)
         self.state_space = spaces.Box(0.0, 1.0, (2 * world.num_agents, *plane_shape), np.float32)
         self._rng: np.random.Generator | None = None
+
+    def __getstate__(self) -> dict:
+        # the view of the world's observations would pickle as a detached copy: rebuild it on load
+        return {key: value for key, value in self.__dict__.items() if key != "_world_obs"}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._world_obs = self.world.obs[0]
 
     def observation_space(self, agent: str) -> spaces.Space:
         """The observation space of ``agent`` (the same object on every call)."""
@@ -111,7 +120,7 @@ class GridParallelEnv(ParallelEnv):
             raise ValueError("step() called with no live agents; call reset() first")
         agents = self.agents
         result = self.world.step(np.array([validate_actions(actions, agents)]))
-        observations = self._observations()
+        observations = dict(zip(agents, self._world_obs.copy()))
         if result.shared:
             rewards = dict.fromkeys(agents, result.team_rewards.item())
         else:
@@ -128,7 +137,7 @@ class GridParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def _observations(self) -> dict[str, np.ndarray]:
-        return dict(zip(self.agents, self.world.obs[0].copy()))
+        return dict(zip(self.agents, self._world_obs.copy()))
 
     def state(self) -> np.ndarray:
         """The global state: every agent's position plane then goal plane, (2K, size, size) float32."""

@@ -37,11 +37,16 @@ class CoordinatedSearchWorld(GridWorld):
         self._visible_values = self.visible_table.astype(np.float32).reshape(-1)
         # per world, fixed within an episode: observer i's m-th goal cell, and where its plane sits in obs
         self._goal_cells = np.zeros((self.num_worlds, k, k), dtype=np.int64)
-        self._goal_visible_base = np.zeros((self.num_worlds, k, k), dtype=np.int64)
         self._goal_obs_index = np.zeros((self.num_worlds, k, k), dtype=np.int64)
-        self._pos_obs_base = self.obs_index(self._pos_planes, 0)
-        self._pos_obs_index = np.zeros((self.num_worlds, k, k), dtype=np.int64)  # where the position planes are set
         self._observer_of = np.repeat(np.arange(k)[:, None], k, axis=1)
+        # one gather of the positions serves both kinds of plane: part 0 gives observer i the cells of its plane
+        # pairs' agents (-> their position-plane entries in obs), part 1 its own cell K times (-> the entries of the
+        # visibility table for those agents' goals); (2, B, K, K) so that both parts are contiguous
+        cells_of = np.stack([self._order, self._observer_of])
+        self._cells_gather = np.arange(self.num_worlds)[None, :, None, None] * k + cells_of[:, None]
+        self._cell_base = np.zeros((2, self.num_worlds, k, k), dtype=np.int64)
+        self._cell_base[0] = self.obs_index(self._pos_planes, 0)
+        self._pos_obs_index = np.zeros((self.num_worlds, k, k), dtype=np.int64)  # where the position planes are set
 
     @property
     def num_planes(self) -> int:
@@ -57,7 +62,7 @@ class CoordinatedSearchWorld(GridWorld):
     def _write_reset_obs(self, worlds: np.ndarray) -> None:
         goal_cells = self.goal[worlds][:, self._order]
         self._goal_cells[worlds] = goal_cells
-        self._goal_visible_base[worlds] = goal_cells * self._plane_size
+        self._cell_base[1, worlds] = goal_cells * self._plane_size
         self._goal_obs_index[worlds] = self.obs_index(self._pos_planes + 1, goal_cells, worlds)
         pos_obs_index = self.obs_index(self._pos_planes, self.pos[worlds][:, self._order], worlds)
         self._pos_obs_index[worlds] = pos_obs_index
@@ -66,10 +71,10 @@ class CoordinatedSearchWorld(GridWorld):
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
         self._obs_flat[self._pos_obs_index] = 0.0
-        self._pos_obs_index = pos_obs_index = self._pos_obs_base + self.pos.take(self._order, axis=1)
-        self._obs_flat[pos_obs_index] = 1.0
-        observer_cells = self.pos.take(self._observer_of, axis=1)
-        self._obs_flat[self._goal_obs_index] = self._visible_values[self._goal_visible_base + observer_cells]
+        index = self._cell_base + self.pos.reshape(-1)[self._cells_gather]
+        self._pos_obs_index = index[0]
+        self._obs_flat[index[0]] = 1.0
+        self._obs_flat[self._goal_obs_index] = self._visible_values[index[1]]
 
 
 class CoordinatedSearch(GridParallelEnv):
