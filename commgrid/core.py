@@ -360,7 +360,7 @@ class GridWorld(ABC):
     """
 
     min_agents: int = 1
-    joint_table_limit: int = 1 << 20
+    joint_table_limit: int = 1 << 19
     """Worlds whose joint-move table (:func:`joint_moves`) has at most this many entries step by table lookup."""
 
     def __init__(

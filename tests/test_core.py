@@ -53,7 +53,8 @@ def test_joint_table_steps_exactly_as_the_rules(world_class, size, num_agents, s
 def test_joint_table_is_used_only_when_small_and_is_shared():
     assert HiddenGoalWorld(1, size=10, num_agents=2)._joint is joint_moves(10, 2)
     assert HiddenGoalWorld(1, size=6, num_agents=4)._joint is None  # 36**4 * 5**4 entries
-    assert HiddenGoalWorld(1, size=15, num_agents=2)._joint is None  # 225**2 * 25 > 2**20
+    assert HiddenGoalWorld(1, size=12, num_agents=2)._joint is not None  # 144**2 * 25 <= 2**19
+    assert HiddenGoalWorld(1, size=13, num_agents=2)._joint is None  # 169**2 * 25 > 2**19
     table = joint_moves(3, 2)
     assert all(not array.flags.writeable for array in table)
     assert table.next_pos.shape == (81 * 25, 2) and table.num_joint_actions == 25
