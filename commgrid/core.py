@@ -6,6 +6,11 @@ vectorised numpy over the batch; the PettingZoo face (:mod:`commgrid.parallel`) 
 
 Conventions: a cell is the flat index ``row * size + col``; actions are 0 stay, 1 north (row - 1), 2 east (col + 1),
 3 south (row + 1), 4 west (col - 1).
+
+Each rule is one vectorised function: :func:`apply_moves` for movement, :func:`step_rewards` for rewards. For speed
+they are also tabulated once per grid size and shared by every world: :func:`joint_moves` over every joint position
+and joint action (when that table is small), :func:`relative_rewards` over every offset from the goal. A step is then
+a handful of gathers instead of dozens of array operations. Tests hold the tabulated and the direct paths equal.
 """
 
 from __future__ import annotations
