@@ -247,7 +247,7 @@ class CommChannel(_ChannelWrapper):
     def _step(
         self,
         actions: Mapping[Any, Mapping[str, Any]],
-        transmit: Callable[[np.ndarray, np.ndarray, Mapping[Any, Any]], np.ndarray],
+        transmit: Callable[[np.ndarray, np.ndarray | None, Mapping[Any, Any]], np.ndarray],
     ) -> tuple[dict, dict, dict, dict, dict]:
         """Step the inner env with the action parts and carry the messages with ``transmit``.
 
@@ -269,7 +269,7 @@ class CommChannel(_ChannelWrapper):
 
     def _split_every_action(
         self, actions: Mapping[Any, Any], live_agents: list
-    ) -> tuple[dict, np.ndarray, np.ndarray] | None:
+    ) -> tuple[dict, np.ndarray, None] | None:
         """The fast path: every possible agent acts, in order, with well-formed actions; None otherwise."""
         if list(actions) != self._agents or len(live_agents) != len(self._agents):
             return None
