@@ -507,6 +507,7 @@ class GridWorld(ABC):
         self.pos[worlds] = pos
         self.goal[worlds] = goal
         self.steps[worlds] = 0
+        # a move code plus this offset is the reward-table entry of the agent's offset from its goal
         self._goal_offset[worlds] = _CODES_PER_CELL * ((self.size - 1) * 2 * self.size - padded_cells(self.size)[goal])
         if self._joint is not None:
             row_weights = self._joint.cell_weights * self._joint.num_joint_actions
@@ -538,7 +539,7 @@ class GridWorld(ABC):
             terminated = (pos == self.goal).all(axis=1)
         agent_rewards = self._reward_table[codes + self._goal_offset]
         self.steps = steps = self.steps + self._one
-        truncated = (steps >= self._max_cycles) > terminated
+        truncated = (steps >= self._max_cycles) > terminated  # on bools, a > b is a & ~b in one operation
         self._write_step_obs(prev_pos)
         return StepResult(agent_rewards, agent_rewards.dot(self._ones), self.shared_reward, terminated, truncated,
                           actions, codes)
