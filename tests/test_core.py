@@ -40,7 +40,15 @@ def run(world: GridWorld, steps: int, seed: int) -> list[tuple[np.ndarray, ...]]
 @pytest.mark.parametrize(("size", "num_agents"), [(10, 2), (4, 3), (2, 2)])
 @pytest.mark.parametrize("shared_reward", [True, False])
 def test_joint_table_steps_exactly_as_the_rules(world_class, size, num_agents, shared_reward, monkeypatch):
-    kwargs = dict(size=size, num_agents=num_agents, max_cycles=30, shared_reward=shared_reward)
+    assert_paths_agree(world_class, dict(size=size, num_agents=num_agents, max_cycles=30, shared_reward=shared_reward),
+                       monkeypatch)
+
+
+def test_joint_table_steps_exactly_as_the_rules_for_one_searcher(monkeypatch):
+    assert_paths_agree(CoordinatedSearchWorld, dict(size=5, num_agents=1, max_cycles=30), monkeypatch)
+
+
+def assert_paths_agree(world_class: type[GridWorld], kwargs: dict, monkeypatch: pytest.MonkeyPatch) -> None:
     tabulated = world_class(16, **kwargs)
     monkeypatch.setattr(GridWorld, "joint_table_limit", 0)
     computed = world_class(16, **kwargs)
