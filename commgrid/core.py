@@ -346,7 +346,7 @@ class StepResult:
         return (self.actions != 0) & ~self.moved
 
 
-_VIEWS = ("_obs_flat", "_joint", "_reward_table")
+_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table")
 
 
 class GridWorld(ABC):
@@ -430,7 +430,7 @@ class GridWorld(ABC):
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array, and the move table is shared and
         # large: drop them, rebuild on load
-        return {key: value for key, value in self.__dict__.items() if key not in _VIEWS}
+        return {key: value for key, value in self.__dict__.items() if key not in _REBUILT_ON_LOAD}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)

@@ -120,7 +120,7 @@ class GridParallelEnv(ParallelEnv):
             raise ValueError("step() called with no live agents; call reset() first")
         agents = self.agents
         result = self.world.step(np.array([validate_actions(actions, agents)]))
-        observations = dict(zip(agents, self._world_obs.copy()))
+        observations = self._observations()
         if result.shared:
             rewards = dict.fromkeys(agents, result.team_rewards.item())
         else:

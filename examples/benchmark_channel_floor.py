@@ -12,10 +12,10 @@ numpy's per-call cost lets the single-world face go.
 from __future__ import annotations
 
 import argparse
-import time
 from dataclasses import dataclass
 
 import numpy as np
+from benchmark_envs import sample_parallel_actions, timed_rollout
 
 import commgrid
 from wrappers import BitFlip, CommChannel, NoisyChannel, sender_index
@@ -37,20 +37,27 @@ class Args:
 class FusedNoisyHiddenGoal:
     """The work of one noisy channel step on one HiddenGoal world, with every layer flattened into one method."""
 
-    def __init__(self, message_bits: int, seed: int = 0) -> None:
+    def __init__(self, message_bits: int) -> None:
         self.env = commgrid.HiddenGoal()
-        self.agents = self.env.possible_agents
+        self.possible_agents = self.env.possible_agents
         self.noise = BitFlip(0.1, 0.05)
-        self.rng = np.random.default_rng(seed)
-        self.routes = sender_index(len(self.agents)).reshape(-1)
-        self.link_shape = (len(self.agents), len(self.agents) - 1, message_bits)
-        self.count_weights = np.ones((len(self.agents) - 1) * message_bits, dtype=np.uint8)
+        self.rng = np.random.default_rng(0)
+        self.routes = sender_index(len(self.possible_agents)).reshape(-1)
+        self.link_shape = (len(self.possible_agents), len(self.possible_agents) - 1, message_bits)
+        self.count_weights = np.ones((len(self.possible_agents) - 1) * message_bits, dtype=np.uint8)
         self.world_obs = self.env.world.obs[0]
+
+    @property
+    def agents(self) -> list[str]:
+        return self.env.agents
+
+    def reset(self, seed: int | None = None) -> None:
         self.env.reset(seed=seed)
 
-    def step(self, actions: dict) -> bool:
+    def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
+        agents = self.possible_agents
         moves, messages = [], []
-        for agent in self.agents:
+        for agent in agents:
             action = actions[agent]
             moves.append(action["action"])
             messages.append(action["message"])
@@ -62,56 +69,33 @@ class FusedNoisyHiddenGoal:
         result = self.env.world.step(np.array([moves]))
         clean = sent.view(np.bool_).take(self.routes, axis=0).reshape(self.link_shape)
         received = self.noise(clean, self.rng)
-        counts = (received ^ clean).reshape(len(self.agents), -1).view(np.uint8).dot(self.count_weights).tolist()
-        rows = received.reshape(len(self.agents), -1).view(np.int8)
+        counts = (received ^ clean).reshape(len(agents), -1).view(np.uint8).dot(self.count_weights).tolist()
+        rows = received.reshape(len(agents), -1).view(np.int8)
         obs = self.world_obs.copy()
-        observations = {a: {"observation": obs[i], "messages": rows[i]} for i, a in enumerate(self.agents)}
-        rewards = dict.fromkeys(self.agents, result.team_rewards.item())
+        observations = {a: {"observation": obs[i], "messages": rows[i]} for i, a in enumerate(agents)}
+        rewards = dict.fromkeys(agents, result.team_rewards.item())
         terminated, truncated = result.terminated.item(), result.truncated.item()
-        terminations = dict.fromkeys(self.agents, terminated)
-        truncations = dict.fromkeys(self.agents, truncated)
-        infos = {a: {"corrupted_bits": counts[i]} for i, a in enumerate(self.agents)}
-        del observations, rewards, terminations, truncations, infos  # built as the API would return them
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, truncated)
+        infos = {a: {"corrupted_bits": counts[i]} for i, a in enumerate(agents)}
         if terminated or truncated:
-            self.env.reset()
-        return terminated or truncated
+            self.env.agents = []
+        return observations, rewards, terminations, truncations, infos
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# timing
+# timing, with benchmark_envs's actions and loop
 # ---------------------------------------------------------------------------------------------------------------
-def sampled_actions(agents: list[str], steps: int, bits: int) -> list[dict]:
-    rng = np.random.default_rng(0)
-    moves = rng.integers(0, 5, (steps, len(agents))).tolist()
-    messages = (rng.random((steps, len(agents), bits)) < 0.5).astype(np.int8)
-    return [
-        {a: {"action": m, "message": b} for a, m, b in zip(agents, row, step)} for row, step in zip(moves, messages)
-    ]
-
-
-def layered_rate(actions: list[dict], bits: int) -> float:
-    env = NoisyChannel(CommChannel(commgrid.HiddenGoal(), bits), BitFlip(0.1, 0.05))
-    env.reset(seed=0)
-    start = time.perf_counter()
-    for action in actions:
-        env.step(action)
-        if not env.agents:
-            env.reset()
-    return len(actions) / (time.perf_counter() - start)
-
-
-def fused_rate(actions: list[dict], bits: int) -> float:
-    fused = FusedNoisyHiddenGoal(bits)
-    start = time.perf_counter()
-    for action in actions:
-        fused.step(action)
-    return len(actions) / (time.perf_counter() - start)
-
-
 def main(args: Args) -> None:
-    actions = sampled_actions(commgrid.HiddenGoal().possible_agents, args.steps, args.message_bits)
-    for name, rate in (("NoisyChannel(CommChannel(HiddenGoal()))", layered_rate), ("one fused function", fused_rate)):
-        best = max(rate(actions, args.message_bits) for _ in range(args.repeats))
+    envs = {
+        "NoisyChannel(CommChannel(HiddenGoal()))": lambda: NoisyChannel(
+            CommChannel(commgrid.HiddenGoal(), args.message_bits), BitFlip(0.1, 0.05)
+        ),
+        "one fused function": lambda: FusedNoisyHiddenGoal(args.message_bits),
+    }
+    actions = sample_parallel_actions(commgrid.HiddenGoal().possible_agents, args.steps, args.message_bits)
+    for name, make in envs.items():
+        best = max(timed_rollout(make(), actions) for _ in range(args.repeats))
         print(f"{name:<42} {best:>10,.0f} env-steps/s", flush=True)
 
 

@@ -42,25 +42,32 @@ def best_rate(run: Callable[[], float], repeats: int) -> float:
 # ---------------------------------------------------------------------------------------------------------------
 # PettingZoo faces
 # ---------------------------------------------------------------------------------------------------------------
-def parallel_rate(env, steps: int, message_bits: int | None) -> float:
+def sample_parallel_actions(agents: list[str], steps: int, message_bits: int | None) -> list[dict]:
+    """``steps`` action dicts of random moves (and random int8 messages when ``message_bits`` is given)."""
     rng = np.random.default_rng(0)
-    agents = env.possible_agents
     moves = rng.integers(0, 5, (steps, len(agents))).tolist()
     if message_bits is None:
-        actions = [dict(zip(agents, row)) for row in moves]
-    else:
-        bits = (rng.random((steps, len(agents), message_bits)) < 0.5).astype(np.int8)
-        actions = [
-            {a: {"action": m, "message": b} for a, m, b in zip(agents, row, step_bits)}
-            for row, step_bits in zip(moves, bits)
-        ]
+        return [dict(zip(agents, row)) for row in moves]
+    bits = (rng.random((steps, len(agents), message_bits)) < 0.5).astype(np.int8)
+    return [
+        {a: {"action": m, "message": b} for a, m, b in zip(agents, row, step_bits)}
+        for row, step_bits in zip(moves, bits)
+    ]
+
+
+def parallel_rate(env, steps: int, message_bits: int | None) -> float:
+    return timed_rollout(env, sample_parallel_actions(env.possible_agents, steps, message_bits))
+
+
+def timed_rollout(env, actions: list[dict]) -> float:
+    """env-steps/s of ``env`` (reset with seed 0, and again whenever no agent is left) over ``actions``."""
     env.reset(seed=0)
     start = time.perf_counter()
     for action in actions:
         env.step(action)
         if not env.agents:
             env.reset()
-    return steps / (time.perf_counter() - start)
+    return len(actions) / (time.perf_counter() - start)
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -67,6 +67,18 @@ def _not_lowest_bit(dtype: np.dtype) -> np.ndarray:
     return np.array(~1, dtype=np.int64).astype(dtype)
 
 
+def _is_binary(messages: np.ndarray) -> bool:
+    """Whether ``messages`` is a bool or integer array holding only 0 and 1."""
+    kind = messages.dtype.kind
+    if kind == "b":
+        return True
+    if kind not in "iu":
+        return False
+    if messages.dtype.itemsize == 1:  # delete the 0 and 1 bytes: anything left is another value
+        return not messages.tobytes().translate(None, _ZERO_ONE_BYTES)
+    return not np.count_nonzero(messages & _not_lowest_bit(messages.dtype))
+
+
 def _draw_bit_strip(bits: np.ndarray, width: int) -> np.ndarray:
     """Rows of black (0) / white (1) squares, one row per agent, on a grey background, at least ``width`` wide."""
     num_agents, num_bits = bits.shape
@@ -282,17 +294,9 @@ class CommChannel(_ChannelWrapper):
             return None
         if messages.shape != self._sent.shape:
             return None
-        kind = messages.dtype.kind
-        if kind == "b":
-            sent = messages
-        elif kind in "iu" and messages.itemsize == 1:
-            if messages.tobytes().translate(None, _ZERO_ONE_BYTES):  # a byte other than 0 and 1 is left
-                return None
-            sent = messages.view(np.bool_)
-        elif kind in "iu" and not np.count_nonzero(messages & _not_lowest_bit(messages.dtype)):
-            sent = messages != 0
-        else:
+        if not _is_binary(messages):
             return None
+        sent = messages.view(np.bool_) if messages.dtype.itemsize == 1 else messages != 0
         inner_actions = {agent: action["action"] for agent, action in actions.items()}
         return inner_actions, sent, None
 
@@ -331,7 +335,7 @@ class CommChannel(_ChannelWrapper):
             raise ValueError(
                 f"the message of {agent!r} must have shape ({self.message_bits},), got shape {message.shape}"
             )
-        if kind != "b" and np.count_nonzero(message >> 1):  # any bit above the lowest: a value other than 0 and 1
+        if not _is_binary(message):
             not_binary = (message != 0) & (message != 1)
             raise ValueError(
                 f"the message of {agent!r} must contain only 0 and 1, got values {np.unique(message[not_binary])}"
@@ -421,6 +425,7 @@ class NoisyChannel(_ChannelWrapper):
         # counts the flipped bits of each receiver's (K-1)*bits row; uint8 arithmetic when a count fits in it
         row_bits = (num_agents - 1) * env.message_bits
         self._count_weights = np.ones(row_bits, dtype=np.uint8 if row_bits < 256 else np.int64)
+        self._corrupted = [0] * num_agents  # per receiver, of the last step
         self._rng: np.random.Generator | None = None
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
@@ -448,7 +453,8 @@ class NoisyChannel(_ChannelWrapper):
             seeds = np.random.SeedSequence() if seed is None else np.random.SeedSequence([int(seed), NOISE_SEED_STREAM])
             self._rng = np.random.Generator(np.random.PCG64(seeds))
         self.noise.reset(self._rng, self._link_shape)
-        return observations, self._with_counts(infos, {agent: 0 for agent in observations})
+        self._corrupted = [0] * len(self._agent_index)
+        return observations, self._with_counts(infos, observations)
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
         """Step the CommChannel, its messages passing through the noisy channel (routed once, corrupted per link).
@@ -469,12 +475,7 @@ class NoisyChannel(_ChannelWrapper):
         if self._rng is None:
             raise RuntimeError("NoisyChannel.step called before reset()")
         observations, rewards, terminations, truncations, infos = self.env._step(actions, self._transmit)
-        corrupted, index = self._corrupted, self._agent_index
-        infos = {
-            agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
-            for agent, info in infos.items()
-        }
-        return observations, rewards, terminations, truncations, infos
+        return observations, rewards, terminations, truncations, self._with_counts(infos, observations)
 
     def _transmit(self, sent: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
         distance = self._link_distances(observations, senders) if self.noise.requires_distance else None
@@ -496,9 +497,10 @@ class NoisyChannel(_ChannelWrapper):
             grid[self._agent_index[agent]] = position
         return link_distance(grid, self.distance_metric)
 
-    @staticmethod
-    def _with_counts(infos: Mapping[Any, Any], counts: Mapping[Any, int]) -> dict:
+    def _with_counts(self, infos: Mapping[Any, Any], observations: Mapping[Any, Any]) -> dict:
+        """The infos, with the last step's corrupted-bit count added for every agent that observes."""
+        corrupted, index = self._corrupted, self._agent_index
         return {
-            agent: ({**info, "corrupted_bits": counts[agent]} if agent in counts else info)
+            agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
             for agent, info in infos.items()
         }

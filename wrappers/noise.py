@@ -86,7 +86,7 @@ class BitDependentBernoulli:
 
 
 def _check_bits(bits: np.ndarray) -> None:
-    if type(bits) is not np.ndarray or bits.dtype != np.bool_:
+    if not isinstance(bits, np.ndarray) or bits.dtype != np.bool_:
         raise TypeError(f"bits must be a bool numpy array, got {type(bits).__name__} {getattr(bits, 'dtype', '')}")
     if bits.ndim < 1:
         raise ValueError(f"bits must have a trailing bit axis, got shape {bits.shape}")
@@ -139,8 +139,7 @@ class ChannelNoise:
             >>> BitFlip(1.0)(np.array([True, False]), np.random.default_rng(0)).tolist()
             [False, True]
         """
-        if type(bits) is not np.ndarray or bits.dtype != np.bool_ or bits.ndim < 1:
-            _check_bits(bits)
+        _check_bits(bits)
         return self._corrupt(bits, rng, distance)
 
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:

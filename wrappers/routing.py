@@ -38,6 +38,11 @@ def _flat_sender_index(num_agents: int) -> np.ndarray:
     return _sender_index(num_agents).reshape(-1)
 
 
+def _routed(bits: np.ndarray) -> np.ndarray:
+    """``bits`` (..., K, B) copied onto every link, receiver-major: (..., K*(K-1), B)."""
+    return bits.take(_flat_sender_index(bits.shape[-2]), axis=-2)
+
+
 def sender_index(num_agents: int) -> np.ndarray:
     """Which agent sends on each slot of each receiver.
 
@@ -89,8 +94,7 @@ def route(bits: np.ndarray) -> np.ndarray:
     bits = np.asarray(bits)
     _require_agent_axis(bits, "bits", 2)
     num_agents = bits.shape[-2]
-    routed = bits.take(_flat_sender_index(num_agents), axis=-2)
-    return routed.reshape(*bits.shape[:-2], num_agents, num_agents - 1, bits.shape[-1])
+    return _routed(bits).reshape(*bits.shape[:-2], num_agents, num_agents - 1, bits.shape[-1])
 
 
 def flatten_links(links: np.ndarray) -> np.ndarray:
@@ -199,10 +203,10 @@ def deliver(
         >>> deliver(sent).astype(int).tolist()
         [[[0, 1, 1], [1, 0, 1]]]
     """
-    if type(sent) is not np.ndarray or sent.dtype != np.bool_:
+    if not isinstance(sent, np.ndarray) or sent.dtype != np.bool_:
         raise TypeError(f"sent must be a bool numpy array, got {type(sent).__name__} {getattr(sent, 'dtype', '')}")
     *leading, num_agents, bits = sent.shape
-    clean = sent.take(_flat_sender_index(num_agents), axis=-2).reshape(*leading, num_agents, (num_agents - 1) * bits)
+    clean = _routed(sent).reshape(*leading, num_agents, (num_agents - 1) * bits)
     if noise is None and sender_active is None:
         return clean
     return corrupt(clean, bits, noise, rng, distance, sender_active)
