@@ -344,7 +344,7 @@ def test_reseeding_restarts_the_channel_stream():
 
 
 def test_noisy_observations_zero_after_reset_and_counts_in_infos():
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=3), 4), BitFlip(1.0))
+    env = NoisyChannel(CommChannel(LineWalk(num_agents=3), 4), BitFlip(1.0), count_corrupted=True)
     observations, infos = env.reset(options={"positions": [3, 0, 8], "goals": [4, 5, 6]})
     assert all(not observations[agent]["messages"].any() for agent in env.possible_agents)
     assert all(infos[agent]["corrupted_bits"] == 0 for agent in env.possible_agents)
@@ -355,9 +355,23 @@ def test_noisy_observations_zero_after_reset_and_counts_in_infos():
     assert observations["walker_1"]["messages"].tolist() == [0, 1, 0, 1, 1, 1, 1, 1]
     assert observations["walker_1"]["messages"].dtype == np.int8
     assert infos["walker_1"] == {"steps": 1, "corrupted_bits": 8}
+    assert env.last_corrupted_bits.tolist() == [8, 8, 8]
     observations, _, _, _, infos = env.step(comm_actions({a: np.ones(4, np.int8) for a in env.agents}))
     assert observations["walker_1"]["messages"].tolist() == [0, 0, 0, 0, 0, 0, 0, 0]
     assert infos["walker_1"]["corrupted_bits"] == 4
+    # walker_0 has left: its links carry zeros, uncorrupted (its own row, no longer observed, is still counted)
+    assert env.last_corrupted_bits.tolist() == [8, 4, 4]
+
+
+def test_noisy_channel_leaves_infos_alone_unless_counting():
+    env = NoisyChannel(CommChannel(LineWalk(num_agents=2), 4), BitFlip(1.0))
+    _, infos = env.reset(seed=0)
+    assert infos == {"walker_0": {}, "walker_1": {}}
+    _, _, _, _, infos = env.step(comm_actions({a: np.zeros(4, np.int8) for a in env.agents}))
+    assert infos == {"walker_0": {"steps": 1}, "walker_1": {"steps": 1}}
+    assert env.last_corrupted_bits.tolist() == [4, 4]
+    with pytest.raises(TypeError, match="count_corrupted"):
+        NoisyChannel(CommChannel(LineWalk(num_agents=2), 4), BitFlip(1.0), count_corrupted=1)
 
 
 @pytest.mark.parametrize("dtype", [np.int8, np.uint8, np.int16, np.int64, bool])
@@ -371,7 +385,7 @@ def test_every_message_dtype_delivers_the_same_bits(dtype):
 
 
 def test_corrupted_bits_count_rows_longer_than_255_bits():
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=3), 200), BitFlip(1.0))
+    env = NoisyChannel(CommChannel(LineWalk(num_agents=3), 200), BitFlip(1.0), count_corrupted=True)
     env.reset(seed=0)
     _, _, _, _, infos = env.step(comm_actions({a: np.zeros(200, np.int8) for a in env.agents}))
     assert [infos[a]["corrupted_bits"] for a in env.possible_agents] == [400, 400, 400]
@@ -393,7 +407,7 @@ def test_noisy_channel_rates_end_to_end():
         sent_one += np.count_nonzero(sent == 1)
         flipped_zero += np.count_nonzero((sent == 0) & (received == 1))
         flipped_one += np.count_nonzero((sent == 1) & (received == 0))
-        corrupted += infos["walker_1"]["corrupted_bits"]
+        corrupted += env.last_corrupted_bits[1]
     assert corrupted == flipped_zero + flipped_one
     for flips, trials, p in ((flipped_zero, sent_zero, 0.1), (flipped_one, sent_one, 0.05)):
         assert abs(flips / trials - p) <= 5 * np.sqrt(p * (1 - p) / trials)

@@ -277,11 +277,12 @@ def test_or_with_a_non_model_is_unsupported():
 
 @pytest.mark.parametrize("p", [0.0, 1 / 65536, 0.05, 0.1, 0.5, 65535.5 / 65536, 1.0])
 def test_draw_threshold_is_an_exact_bernoulli(p):
-    from wrappers.noise import BitDependentBernoulli, DrawThreshold
+    from wrappers.noise import DrawThreshold, uniform_draws
 
     threshold = DrawThreshold(p)
     assert 0 <= threshold.coarse <= 65535 and 0.0 <= threshold.fine <= 1.0
     assert (threshold.coarse + threshold.fine) / 65536 == pytest.approx(p, abs=1e-15)
-    bits = np.zeros(2_000_000, dtype=bool)
-    rate = BitDependentBernoulli(p, 0.0)(bits, np.random.default_rng(5)).mean()
-    assert abs(rate - p) <= 5 * np.sqrt(p * (1 - p) / bits.size) + 1e-12
+    rng = np.random.default_rng(5)
+    draws = uniform_draws((2_000_000,), rng)
+    rate = threshold.events(draws, rng).mean()
+    assert abs(rate - p) <= 5 * np.sqrt(p * (1 - p) / draws.size) + 1e-12

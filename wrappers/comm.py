@@ -3,7 +3,8 @@
 Both work on any ``ParallelEnv`` whose agents share one observation space and one action space. Timing: what agent
 ``i`` sends at step ``t`` is in the observations that step ``t`` returns, so receivers act on it at ``t+1``; after
 ``reset`` every received message is zeros. A sender that did not act in a step (it has left ``env.agents``) fills
-its slots with zeros. Delivery goes through :func:`wrappers.routing.deliver`, the function the batched face uses too.
+its slots with zeros. Routing and noise go through :mod:`wrappers.routing` (:func:`~wrappers.routing.stack_on_links`,
+:func:`~wrappers.routing.link_flips`), the functions the batched face's :func:`~wrappers.routing.deliver` uses too.
 
 Distance protocol: a noise model with ``requires_distance`` (e.g. :class:`wrappers.noise.DistanceBitFlip`) needs the
 base env (``env.unwrapped``) to provide ``agent_positions() -> Mapping[agent, (row, col)]`` giving, after each step,
@@ -35,8 +36,8 @@ Example (the other examples in this module refer to ``env`` and ``Pair`` from he
     >>> noisy = NoisyChannel(CommChannel(Pair(), message_bits=3), BitFlip(1.0))
     >>> _ = noisy.reset(seed=0)
     >>> obs, _, _, _, infos = noisy.step({a: {"action": 0, "message": [1, 0, 1]} for a in noisy.agents})
-    >>> obs["agent_0"]["messages"], infos["agent_0"]["corrupted_bits"]
-    (array([0, 1, 0], dtype=int8), 3)
+    >>> obs["agent_0"]["messages"], noisy.last_corrupted_bits
+    (array([0, 1, 0], dtype=int8), array([3, 3]))
 """
 
 from __future__ import annotations
@@ -51,8 +52,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
-from wrappers.noise import ChannelNoise
-from wrappers.routing import DISTANCE_METRICS, corrupt, deliver, link_distance
+from wrappers.noise import ChannelNoise, DrawnAhead
+from wrappers.routing import DISTANCE_METRICS, link_distance, link_flips, route, stack_on_links, unroute
 
 ACTION_KEYS = ("action", "message")
 _ACTION_KEY_SET = frozenset(ACTION_KEYS)
@@ -168,7 +169,10 @@ class CommChannel(_ChannelWrapper):
         self.action_spaces = dict.fromkeys(agents, shared_action_space)
         self.observation_spaces = dict.fromkeys(agents, shared_observation_space)
         self._agents = agents
-        self._sent = np.zeros((len(agents), self.message_bits), dtype=bool)
+        self._link_bits_shape = (len(agents), len(agents) - 1, self.message_bits)
+        self._row_shape = (len(agents), (len(agents) - 1) * self.message_bits)
+        self._stacked_shape = (len(agents) * (len(agents) - 1), self.message_bits)
+        self._links = np.zeros(self._link_bits_shape, dtype=bool)  # noise-free, of the last step
         self._senders = np.zeros(len(agents), dtype=bool)
         self._all_senders = np.ones(len(agents), dtype=bool)
         self._all_senders.setflags(write=False)
@@ -206,7 +210,10 @@ class CommChannel(_ChannelWrapper):
     @property
     def last_messages(self) -> np.ndarray:
         """int8 ``(K, bits)`` copy of what each agent sent in the last step (zeros after reset and for non-senders)."""
-        return self._sent.astype(np.int8)
+        return self._last_sent().astype(np.int8)
+
+    def _last_sent(self) -> np.ndarray:
+        return unroute(self._links)
 
     @property
     def last_senders(self) -> np.ndarray:
@@ -227,9 +234,9 @@ class CommChannel(_ChannelWrapper):
             >>> obs, infos = env.reset(seed=0)  # doctest: +SKIP
         """
         observations, infos = self.env.reset(seed=seed, options=options)
-        self._sent = np.zeros(self._sent.shape, dtype=bool)
+        self._links = np.zeros(self._link_bits_shape, dtype=bool)
         self._senders = np.zeros(self._senders.shape, dtype=bool)
-        return self._with_messages(observations, deliver(self._sent[None])[0]), infos
+        return self._with_messages(observations, np.zeros(self._link_bits_shape, dtype=bool)), infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
         """Step the inner env with the ``"action"`` parts and deliver the ``"message"`` parts.
@@ -251,10 +258,10 @@ class CommChannel(_ChannelWrapper):
             >>> actions = {a: {"action": 0, "message": np.ones(40, np.int8)} for a in env.agents}  # doctest: +SKIP
             >>> obs, rewards, terminations, truncations, infos = env.step(actions)  # doctest: +SKIP
         """
-        return self._step(actions, self._deliver)
+        return self._step(actions, self._transmit)
 
-    def _deliver(self, sent: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
-        return deliver(sent)
+    def _transmit(self, links: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
+        return links
 
     def _step(
         self,
@@ -263,9 +270,9 @@ class CommChannel(_ChannelWrapper):
     ) -> tuple[dict, dict, dict, dict, dict]:
         """Step the inner env with the action parts and carry the messages with ``transmit``.
 
-        ``transmit(sent, senders, observations)`` gets the bool ``(K, bits)`` messages, the bool ``(K,)`` senders
-        (None when every agent sent) and the inner observations after the step, and returns the bool
-        ``(K, (K-1)*bits)`` deliveries.
+        ``transmit(links, senders, observations)`` gets the noise-free bool ``(K, K-1, bits)`` links (zeros from
+        agents that did not send), the bool ``(K,)`` senders (None when every agent sent) and the inner observations
+        after the step, and returns the received ``(K, K-1, bits)`` links.
         """
         if not isinstance(actions, dict) and not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
@@ -273,37 +280,38 @@ class CommChannel(_ChannelWrapper):
         parts = self._split_every_action(actions, live_agents)
         if parts is None:  # not one valid action per agent in order: check one by one, which also names the error
             parts = self._split_some_actions(actions, live_agents)
-        inner_actions, sent, senders = parts
+        inner_actions, links, senders = parts
         observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
-        self._sent, self._senders = sent, self._all_senders if senders is None else senders
-        received = transmit(sent, senders, observations)
+        self._links, self._senders = links, self._all_senders if senders is None else senders
+        received = transmit(links, senders, observations)
         return self._with_messages(observations, received), rewards, terminations, truncations, infos
 
     def _split_every_action(
         self, actions: Mapping[Any, Any], live_agents: list
     ) -> tuple[dict, np.ndarray, None] | None:
-        """The fast path: every possible agent acts, in order, with well-formed actions; None otherwise."""
+        """The fast path: every possible agent acts, in order, with well-formed actions; None otherwise.
+
+        The messages are stacked straight onto the links, so the one ``np.array`` that checks them also routes them.
+        """
         if list(actions) != self._agents or len(live_agents) != len(self._agents):
             return None
         for action in actions.values():
             if type(action) is not dict or action.keys() != _ACTION_KEY_SET:
                 return None
         try:
-            messages = np.array([action["message"] for action in actions.values()])
+            links = stack_on_links([action["message"] for action in actions.values()])
         except (TypeError, ValueError):  # ragged or not numeric: the slow path says which
             return None
-        if messages.shape != self._sent.shape:
+        if links.shape != self._stacked_shape or not _is_binary(links):
             return None
-        if not _is_binary(messages):
-            return None
-        sent = messages.view(np.bool_) if messages.dtype.itemsize == 1 else messages != 0
+        clean = links.view(np.bool_) if links.dtype.itemsize == 1 else links != 0
         inner_actions = {agent: action["action"] for agent, action in actions.items()}
-        return inner_actions, sent, None
+        return inner_actions, clean.reshape(self._link_bits_shape), None
 
     def _split_some_actions(
         self, actions: Mapping[Any, Any], live_agents: list
     ) -> tuple[dict, np.ndarray, np.ndarray]:
-        sent = np.zeros(self._sent.shape, dtype=bool)
+        sent = np.zeros((len(self._agents), self.message_bits), dtype=bool)
         senders = np.zeros(self._senders.shape, dtype=bool)
         inner_actions = {}
         for agent, action in actions.items():
@@ -312,7 +320,7 @@ class CommChannel(_ChannelWrapper):
             index = self._agent_index[agent]
             inner_actions[agent], sent[index] = self._split_action(agent, action)
             senders[index] = True
-        return inner_actions, sent, senders
+        return inner_actions, route(sent), senders
 
     def _split_action(self, agent: Any, action: Any) -> tuple[Any, np.ndarray]:
         if not isinstance(action, Mapping):
@@ -343,7 +351,7 @@ class CommChannel(_ChannelWrapper):
         return action["action"], message
 
     def _with_messages(self, observations: Mapping[Any, Any], received: np.ndarray) -> dict:
-        rows = received.view(np.int8)
+        rows = received.reshape(self._row_shape).view(np.int8)
         index = self._agent_index
         return {
             agent: {"observation": observation, "messages": rows[index[agent]]}
@@ -362,7 +370,7 @@ class CommChannel(_ChannelWrapper):
         """
         frame = self.env.render()
         if isinstance(frame, np.ndarray) and frame.ndim == 3:
-            return _stack_under(frame, _draw_bit_strip(self._sent, frame.shape[1]))
+            return _stack_under(frame, _draw_bit_strip(self._last_sent(), frame.shape[1]))
         if isinstance(frame, str):
             lines = [
                 f"{agent}: {''.join(map(str, bits))}"
@@ -379,30 +387,34 @@ class NoisyChannel(_ChannelWrapper):
     stream id (so its draws are independent of the env's), or from fresh OS entropy at a first ``reset(seed=None)``;
     a later ``reset(seed=None)`` continues the stream. Every reset also resets the noise model's per-link state.
     Messages after reset stay zeros (nothing was sent); links from agents that did not act stay zeros.
-    ``infos[agent]["corrupted_bits"]`` counts the bits of that agent's received messages that differ from the sent
-    ones in the step (0 after reset).
+    :attr:`last_corrupted_bits` counts, per receiver, the received bits of the last step that differ from the sent
+    ones; with ``count_corrupted=True`` every observing agent's info also carries its count as ``"corrupted_bits"``
+    (0 after reset). Counting costs a few percent of a step, so it is off by default.
 
     Args:
         env: a :class:`CommChannel`.
         noise: the channel model, e.g. ``BitFlip(0.1, 0.05)`` or ``MessageDrop(0.1) | BitFlip(0.02)``.
         distance_metric: ``"manhattan"`` or ``"chebyshev"``, for noise models that depend on distance (which need
             ``env.unwrapped.agent_positions()``, see the module docstring).
+        count_corrupted: whether infos carry ``"corrupted_bits"``.
 
     Raises:
-        TypeError: if ``env`` is not a CommChannel or ``noise`` not a ChannelNoise.
+        TypeError: if ``env`` is not a CommChannel, ``noise`` not a ChannelNoise or ``count_corrupted`` not a bool.
         ValueError: for an unknown ``distance_metric``, or distance-dependent noise over an env without
             ``agent_positions()``.
 
     Example:
         See the module example for ``Pair``:
 
-        >>> env = NoisyChannel(CommChannel(Pair()), BitFlip(0.1, 0.05))  # doctest: +SKIP
+        >>> env = NoisyChannel(CommChannel(Pair()), BitFlip(0.1, 0.05), count_corrupted=True)  # doctest: +SKIP
         >>> obs, infos = env.reset(seed=0)  # doctest: +SKIP
         >>> infos["agent_0"]["corrupted_bits"]  # doctest: +SKIP
         0
     """
 
-    def __init__(self, env: CommChannel, noise: ChannelNoise, distance_metric: str = "manhattan"):
+    def __init__(
+        self, env: CommChannel, noise: ChannelNoise, distance_metric: str = "manhattan", count_corrupted: bool = False
+    ):
         if not isinstance(env, CommChannel):
             raise TypeError(
                 f"NoisyChannel wraps a CommChannel, got {type(env).__name__}; combine noise models with Compose or |"
@@ -411,6 +423,8 @@ class NoisyChannel(_ChannelWrapper):
             raise TypeError(f"noise must be a ChannelNoise model, got {noise!r}")
         if distance_metric not in DISTANCE_METRICS:
             raise ValueError(f"distance_metric must be one of {DISTANCE_METRICS}, got {distance_metric!r}")
+        if not isinstance(count_corrupted, bool):
+            raise TypeError(f"count_corrupted must be a bool, got {count_corrupted!r}")
         if noise.requires_distance and not callable(getattr(env.unwrapped, "agent_positions", None)):
             raise ValueError(
                 f"{noise!r} depends on distance, but the base env {type(env.unwrapped).__name__} has no "
@@ -418,15 +432,21 @@ class NoisyChannel(_ChannelWrapper):
             )
         super().__init__(env)
         self.noise = noise
+        self._noise = DrawnAhead(noise)
         self.distance_metric = distance_metric
+        self.count_corrupted = count_corrupted
+        self._needs_distance = noise.requires_distance
         self._agent_index = {agent: index for index, agent in enumerate(env.possible_agents)}
         num_agents = len(self._agent_index)
         self._link_shape = (num_agents, num_agents - 1)
-        # counts the flipped bits of each receiver's (K-1)*bits row; uint8 arithmetic when a count fits in it
-        row_bits = (num_agents - 1) * env.message_bits
-        self._count_weights = np.ones(row_bits, dtype=np.uint8 if row_bits < 256 else np.int64)
-        self._corrupted = [0] * num_agents  # per receiver, of the last step
+        self._flips = np.zeros((num_agents, num_agents - 1, env.message_bits), dtype=bool)  # of the last step
         self._rng: np.random.Generator | None = None
+
+    @property
+    def last_corrupted_bits(self) -> np.ndarray:
+        """int ``(K,)``: per receiver, in ``possible_agents`` order, the bits of the last step's received messages
+        that differ from the sent ones (zeros after reset)."""
+        return np.count_nonzero(self._flips, axis=(1, 2))
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Reset the env, (re)seed the channel's generator and reset the noise model.
@@ -436,7 +456,7 @@ class NoisyChannel(_ChannelWrapper):
             options: passed to the inner env.
 
         Returns:
-            ``(observations, infos)`` with zero messages and ``infos[agent]["corrupted_bits"] == 0``.
+            ``(observations, infos)`` with zero messages (and ``infos[agent]["corrupted_bits"] == 0`` when counting).
 
         Raises:
             TypeError, ValueError: if ``seed`` is not None or a non-negative int.
@@ -452,9 +472,9 @@ class NoisyChannel(_ChannelWrapper):
         if seed is not None or self._rng is None:
             seeds = np.random.SeedSequence() if seed is None else np.random.SeedSequence([int(seed), NOISE_SEED_STREAM])
             self._rng = np.random.Generator(np.random.PCG64(seeds))
-        self.noise.reset(self._rng, self._link_shape)
-        self._corrupted = [0] * len(self._agent_index)
-        return observations, self._with_counts(infos, observations)
+        self._noise.reset(self._rng, self._link_shape)
+        self._flips = np.zeros(self._flips.shape, dtype=bool)
+        return observations, self._with_counts(infos, observations) if self.count_corrupted else infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
         """Step the CommChannel, its messages passing through the noisy channel (routed once, corrupted per link).
@@ -463,7 +483,8 @@ class NoisyChannel(_ChannelWrapper):
             actions: as for :meth:`CommChannel.step`.
 
         Returns:
-            ``(observations, rewards, terminations, truncations, infos)``; infos carry ``"corrupted_bits"``.
+            ``(observations, rewards, terminations, truncations, infos)``; infos carry ``"corrupted_bits"`` when
+            counting.
 
         Raises:
             RuntimeError: if called before :meth:`reset`.
@@ -474,15 +495,16 @@ class NoisyChannel(_ChannelWrapper):
         """
         if self._rng is None:
             raise RuntimeError("NoisyChannel.step called before reset()")
-        observations, rewards, terminations, truncations, infos = self.env._step(actions, self._transmit)
+        outputs = self.env._step(actions, self._transmit)
+        if not self.count_corrupted:
+            return outputs
+        observations, rewards, terminations, truncations, infos = outputs
         return observations, rewards, terminations, truncations, self._with_counts(infos, observations)
 
-    def _transmit(self, sent: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
-        distance = self._link_distances(observations, senders) if self.noise.requires_distance else None
-        clean = deliver(sent)
-        received = corrupt(clean, self.message_bits, self.noise, self._rng, distance, senders)
-        self._corrupted = (received ^ clean).view(np.uint8).dot(self._count_weights).tolist()
-        return received
+    def _transmit(self, links: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
+        distance = self._link_distances(observations, senders) if self._needs_distance else None
+        self._flips = flips = link_flips(links, self._noise, self._rng, distance, senders)
+        return links ^ flips
 
     def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray | None) -> np.ndarray:
         positions = self.env.unwrapped.agent_positions()
@@ -499,7 +521,7 @@ class NoisyChannel(_ChannelWrapper):
 
     def _with_counts(self, infos: Mapping[Any, Any], observations: Mapping[Any, Any]) -> dict:
         """The infos, with the last step's corrupted-bit count added for every agent that observes."""
-        corrupted, index = self._corrupted, self._agent_index
+        corrupted, index = self.last_corrupted_bits.tolist(), self._agent_index
         return {
             agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
             for agent, info in infos.items()

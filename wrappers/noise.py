@@ -37,6 +37,9 @@ class DrawThreshold:
     Example:
         >>> DrawThreshold(0.1).coarse, round(DrawThreshold(0.1).fine, 3)
         (6553, 0.6)
+        >>> draws = np.array([6552, 6554], dtype=np.uint16)  # a draw of 6553 would be a tie, settled at rate 0.6
+        >>> DrawThreshold(0.1).events(draws, np.random.default_rng(0)).tolist()
+        [True, False]
     """
 
     levels = 1 << 16
@@ -45,44 +48,28 @@ class DrawThreshold:
         scaled = self.levels * p
         self.coarse = min(int(scaled), self.levels - 1)
         self.fine = scaled - self.coarse
+        self._coarse = np.uint16(self.coarse)
+
+    def events(self, draws: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The events of uint16 ``draws`` (any shape): a new bool array, ties settled by uniform draws from ``rng``."""
+        events = draws < self._coarse
+        if self.fine:
+            ties = np.flatnonzero(draws == self._coarse)
+            if ties.size:
+                events.reshape(-1)[ties] = rng.random(ties.size) < self.fine
+        return events
 
 
-class BitDependentBernoulli:
-    """Independent events per element of a bool array, with one probability where the bit is set and another where
-    it is not, from 16-bit draws (:class:`DrawThreshold`).
-
-    Args:
-        if_zero: the event probability of an unset bit, in [0, 1].
-        if_one: the event probability of a set bit, in [0, 1].
+def uniform_draws(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
+    """Independent uniform uint16 draws of ``shape``, four per raw 64-bit word of ``rng``'s bit generator.
 
     Example:
-        >>> events = BitDependentBernoulli(0.0, 1.0)(np.array([True, False]), np.random.default_rng(0))
-        >>> events.tolist()
-        [True, False]
+        >>> uniform_draws((2, 3), np.random.default_rng(0)).shape
+        (2, 3)
     """
-
-    def __init__(self, if_zero: float, if_one: float) -> None:
-        self.if_zero, self.if_one = DrawThreshold(if_zero), DrawThreshold(if_one)
-        # the threshold of an element is low + bit * (high - low) in uint16 arithmetic modulo 65536 (np.where with
-        # 0-d operands is tens of times slower on large arrays)
-        self._low = np.array(self.if_zero.coarse, dtype=np.uint16)
-        self._step = np.array((self.if_one.coarse - self.if_zero.coarse) % DrawThreshold.levels, dtype=np.uint16)
-
-    def __call__(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Draw the events of ``bits`` (bool, any shape) from ``rng``: a bool array shaped like ``bits``."""
-        size = bits.size
-        # the bit generator's raw 64-bit words, four 16-bit draws each: several times cheaper than rng.bytes
-        draws = rng.bit_generator.random_raw(-(-size // 4)).view(np.uint16)
-        draws = (draws if size % 4 == 0 else draws[:size]).reshape(bits.shape)
-        coarse = bits * self._step  # bool times uint16 is uint16
-        coarse += self._low
-        events = draws < coarse
-        ties = draws == coarse
-        if np.count_nonzero(ties):
-            ties = ties.reshape(-1).nonzero()[0]
-            fine = np.where(bits.reshape(-1)[ties], self.if_one.fine, self.if_zero.fine)
-            events.reshape(-1)[ties] = rng.random(ties.size) < fine
-        return events
+    size = int(np.prod(shape))
+    draws = rng.bit_generator.random_raw(-(-size // 4)).view(np.uint16)
+    return (draws if size % 4 == 0 else draws[:size]).reshape(shape)
 
 
 def _check_bits(bits: np.ndarray) -> None:
@@ -95,8 +82,11 @@ def _check_bits(bits: np.ndarray) -> None:
 class ChannelNoise:
     """Base class of the noise models: a callable that corrupts bool link arrays.
 
-    Subclasses implement :meth:`_corrupt`; stateful ones also override :meth:`reset`. ``requires_distance`` says
-    whether :meth:`__call__` needs the link distances.
+    A *memoryless* model corrupts every call independently of earlier calls and of the env, so what it does to a bit
+    is fixed by two flip masks drawn without seeing the bits (:meth:`flip_masks`): whether a sent 0 would flip and
+    whether a sent 1 would. Such a model implements :meth:`flip_masks` only, and masks for many calls can be drawn
+    at once (:class:`DrawnAhead`). Other models (stateful, or reading the env) implement :meth:`_corrupt`; stateful
+    ones also override :meth:`reset`. ``requires_distance`` says whether a call needs the link distances.
 
     Example:
         >>> noise = BitFlip(0.5) | MessageDrop(1.0)
@@ -105,6 +95,7 @@ class ChannelNoise:
     """
 
     requires_distance: bool = False
+    memoryless: bool = False
 
     def reset(self, rng: np.random.Generator, link_shape: tuple[int, ...], mask: np.ndarray | None = None) -> None:
         """Start a new episode on the links; stateless models do nothing.
@@ -140,7 +131,52 @@ class ChannelNoise:
             [False, True]
         """
         _check_bits(bits)
+        if self.memoryless:
+            return bits ^ self._masked_flips(bits, rng)
         return self._corrupt(bits, rng, distance)
+
+    def flips(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None) -> np.ndarray:
+        """Which bits one call corrupts: ``noise(bits) ^ bits``, one operation cheaper for memoryless models.
+
+        Args:
+            bits, rng, distance: as for :meth:`__call__`.
+
+        Returns:
+            New bool array shaped like ``bits``, True where the received bit differs from the sent one.
+
+        Example:
+            >>> BitFlip(1.0, 0.0).flips(np.array([True, False]), np.random.default_rng(0)).tolist()
+            [False, True]
+        """
+        _check_bits(bits)
+        if self.memoryless:
+            return self._masked_flips(bits, rng)
+        return self._corrupt(bits, rng, distance) ^ bits
+
+    def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """Draw the flips of a memoryless model for bit arrays of ``shape``, before seeing the bits.
+
+        Args:
+            shape: ``(*link_shape, B)``.
+            rng: generator to draw from.
+
+        Returns:
+            ``(if_zero, if_one)``: bool arrays of ``shape``; a sent 0 flips where ``if_zero``, a sent 1 where
+            ``if_one``. The two may share draws (only one of them applies to any bit).
+
+        Raises:
+            NotImplementedError: for a model that is not memoryless.
+
+        Example:
+            >>> if_zero, if_one = BitFlip(1.0, 0.0).flip_masks((3,), np.random.default_rng(0))
+            >>> if_zero.tolist(), if_one.tolist()
+            ([True, True, True], [False, False, False])
+        """
+        raise NotImplementedError(f"{self!r} is not memoryless: it corrupts through _corrupt, not flip masks")
+
+    def _masked_flips(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if_zero, if_one = self.flip_masks(bits.shape, rng)
+        return select_flips(bits, if_zero, if_zero ^ if_one)
 
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
         raise NotImplementedError
@@ -149,6 +185,18 @@ class ChannelNoise:
         if not isinstance(other, ChannelNoise):
             return NotImplemented
         return Compose(self, other)
+
+
+def select_flips(bits: np.ndarray, if_zero: np.ndarray, differs: np.ndarray) -> np.ndarray:
+    """The flips of ``bits`` under masks ``if_zero`` and ``differs = if_zero ^ if_one``: ``if_zero`` where a bit is 0,
+    ``if_one`` where it is 1 (two operations, where ``np.where`` is several times slower on large arrays).
+
+    Example:
+        >>> bits = np.array([False, True])
+        >>> select_flips(bits, np.array([True, True]), np.array([False, True])).tolist()
+        [True, False]
+    """
+    return if_zero ^ (bits & differs)
 
 
 class BitFlip(ChannelNoise):
@@ -168,18 +216,23 @@ class BitFlip(ChannelNoise):
         BitFlip(p01=0.02, p10=0.02)
     """
 
+    memoryless = True
+
     def __init__(self, p01: float, p10: float | None = None):
         self.p01 = _probability("p01", p01)
         self.p10 = self.p01 if p10 is None else _probability("p10", p10)
-        self._flips = BitDependentBernoulli(self.p01, self.p10)
+        self._if_zero, self._if_one = DrawThreshold(self.p01), DrawThreshold(self.p10)
 
     @property
     def symmetric(self) -> bool:
         """Whether both directions flip with the same probability."""
         return self.p01 == self.p10
 
-    def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
-        return bits ^ self._flips(bits, rng)
+    def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """One 16-bit draw per bit gives both masks (:class:`DrawThreshold`); see :meth:`ChannelNoise.flip_masks`."""
+        draws = uniform_draws(shape, rng)
+        if_zero = self._if_zero.events(draws, rng)
+        return if_zero, if_zero if self.symmetric else self._if_one.events(draws, rng)
 
     def __repr__(self) -> str:
         return f"BitFlip(p01={self.p01!r}, p10={self.p10!r})"
@@ -199,12 +252,15 @@ class MessageDrop(ChannelNoise):
         np.int64(0)
     """
 
+    memoryless = True
+
     def __init__(self, p: float):
         self.p = _probability("p", p)
 
-    def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
-        kept = rng.random(bits.shape[:-1], dtype=np.float32) >= np.float32(self.p)
-        return bits & kept[..., None]
+    def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """A lost message turns its ones to zeros; see :meth:`ChannelNoise.flip_masks`."""
+        lost = rng.random(shape[:-1], dtype=np.float32) < np.float32(self.p)
+        return np.zeros(shape, dtype=bool), np.repeat(lost[..., None], shape[-1], axis=-1)
 
     def __repr__(self) -> str:
         return f"MessageDrop(p={self.p!r})"
@@ -397,6 +453,23 @@ class Compose(ChannelNoise):
             flat.extend(model.models if isinstance(model, Compose) else (model,))
         self.models = tuple(flat)
         self.requires_distance = any(model.requires_distance for model in self.models)
+        self.memoryless = all(model.memoryless for model in self.models)
+
+    def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The masks of the models in order, chained: a bit flipped by one model meets the next one's other mask.
+
+        See :meth:`ChannelNoise.flip_masks`; only for compositions of memoryless models.
+        """
+        if not self.memoryless:
+            return super().flip_masks(shape, rng)
+        if_zero, if_one = self.models[0].flip_masks(shape, rng)
+        for model in self.models[1:]:
+            next_zero, next_one = model.flip_masks(shape, rng)
+            differs = next_zero ^ next_one
+            # a bit that arrives flipped (as a 1 from a sent 0, or a 0 from a sent 1) meets the next model's other mask
+            if_zero = if_zero ^ next_zero ^ (if_zero & differs)
+            if_one = if_one ^ next_one ^ (if_one & differs)
+        return if_zero, if_one
 
     def reset(self, rng: np.random.Generator, link_shape: tuple[int, ...], mask: np.ndarray | None = None) -> None:
         """Reset every model in order (see :meth:`ChannelNoise.reset`).
@@ -417,14 +490,129 @@ class Compose(ChannelNoise):
 
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
         for model in self.models:
-            bits = model._corrupt(bits, rng, distance)
+            bits = model(bits, rng, distance)
         return bits
 
     def __repr__(self) -> str:
         return f"Compose({', '.join(repr(model) for model in self.models)})"
 
 
-__all__ = ["BitFlip", "ChannelNoise", "Compose", "DistanceBitFlip", "GilbertElliott", "MessageDrop"]
+class DrawnAhead(ChannelNoise):
+    """Draw a memoryless model's flip masks for many calls in one go and hand them out one call at a time.
+
+    A small link array (one PettingZoo step carries 80 bits) costs the same few microseconds to corrupt whatever its
+    size: the cost is numpy's per-call overhead. So for a memoryless model the masks of
+    ``max(1, block_bits // bits.size)`` calls are drawn at once, as one ``(calls, *bits.shape)`` draw, and each call
+    takes the next slice. The draws are the model's own, made in the same order, so the corruption is distributed
+    exactly as the model's; a call with bits of another shape or with another generator (a reseeded channel) starts a
+    new block. Models that are not memoryless are passed through, one draw per call. Both channel faces wrap their
+    model in this with the default ``block_bits``, so they draw alike.
+
+    Args:
+        model: the channel model.
+        block_bits: bits of masks drawn per block (at least 1); arrays of this size or more are drawn per call.
+
+    Raises:
+        TypeError: if ``model`` is not a ChannelNoise or ``block_bits`` not an int.
+        ValueError: if ``block_bits`` is below 1.
+
+    Example:
+        >>> noise = DrawnAhead(BitFlip(0.1, 0.05))
+        >>> rng = np.random.default_rng(0)
+        >>> noise(np.zeros((2, 1, 40), dtype=bool), rng).shape  # draws the masks of 102 such calls
+        (2, 1, 40)
+        >>> noise.calls_left
+        101
+    """
+
+    def __init__(self, model: ChannelNoise, block_bits: int = 8192) -> None:
+        if not isinstance(model, ChannelNoise):
+            raise TypeError(f"DrawnAhead takes a ChannelNoise model, got {model!r}")
+        if isinstance(block_bits, bool) or not isinstance(block_bits, numbers.Integral):
+            raise TypeError(f"block_bits must be an int, got {block_bits!r}")
+        if block_bits < 1:
+            raise ValueError(f"block_bits must be at least 1, got {block_bits!r}")
+        self.model = model
+        self.block_bits = int(block_bits)
+        self.requires_distance = model.requires_distance
+        self.memoryless = model.memoryless
+        self._shape: tuple[int, ...] | None = None
+        self._rng: np.random.Generator | None = None
+        self._if_zero = self._differs = np.zeros((0,), dtype=bool)
+        self._next = self._calls = 0
+
+    @property
+    def calls_left(self) -> int:
+        """Calls the current block still serves."""
+        return self._calls - self._next
+
+    def reset(self, rng: np.random.Generator, link_shape: tuple[int, ...], mask: np.ndarray | None = None) -> None:
+        """Reset the model (a memoryless one has nothing to reset, and the block carries on).
+
+        Args:
+            rng, link_shape, mask: as for :meth:`ChannelNoise.reset`.
+
+        Returns:
+            None.
+
+        Example:
+            >>> DrawnAhead(GilbertElliott(0.1, 0.5)).reset(np.random.default_rng(0), (2, 2, 1))
+        """
+        self.model.reset(rng, link_shape, mask)
+
+    def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The next call's masks from the block; see :meth:`ChannelNoise.flip_masks`."""
+        if_zero, differs = self._next_masks(tuple(shape), rng)
+        return if_zero, if_zero ^ differs
+
+    def flips(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None) -> np.ndarray:
+        """The next call's flips of ``bits``; see :meth:`ChannelNoise.flips`."""
+        if not self.memoryless:
+            return super().flips(bits, rng, distance)
+        _check_bits(bits)
+        index = self._next
+        if index == self._calls or rng is not self._rng or bits.shape != self._shape:
+            index = self._draw_block(bits.shape, rng)
+        self._next = index + 1
+        return self._if_zero[index] ^ (bits & self._differs[index])  # select_flips, inlined on this per-step path
+
+    def _masked_flips(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        if_zero, differs = self._next_masks(bits.shape, rng)
+        return select_flips(bits, if_zero, differs)
+
+    def _next_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        index = self._next
+        if index == self._calls or rng is not self._rng or shape != self._shape:
+            index = self._draw_block(shape, rng)
+        self._next = index + 1
+        return self._if_zero[index], self._differs[index]
+
+    def _draw_block(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
+        """Draw the masks of a new block of calls on bits of ``shape``; returns the index of the first call."""
+        calls = max(1, self.block_bits // max(1, int(np.prod(shape))))
+        if_zero, if_one = self.model.flip_masks((calls, *shape), rng)
+        self._if_zero, self._differs = if_zero, if_zero ^ if_one
+        self._shape, self._rng, self._calls = shape, rng, calls
+        return 0
+
+    def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
+        return self.model(bits, rng, distance)
+
+    def __repr__(self) -> str:
+        return f"DrawnAhead({self.model!r}, block_bits={self.block_bits})"
+
+
+__all__ = [
+    "BitFlip",
+    "ChannelNoise",
+    "Compose",
+    "DistanceBitFlip",
+    "DrawnAhead",
+    "GilbertElliott",
+    "MessageDrop",
+    "select_flips",
+    "uniform_draws",
+]
 
 
 _PARAMETERS: dict[str, tuple[type[ChannelNoise], tuple[str, ...]]] = {

@@ -14,7 +14,8 @@ implementation of the channel.
 from __future__ import annotations
 
 import functools
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,6 +37,17 @@ def _sender_index(num_agents: int) -> np.ndarray:
 @functools.lru_cache(maxsize=64)
 def _flat_sender_index(num_agents: int) -> np.ndarray:
     return _sender_index(num_agents).reshape(-1)
+
+
+@functools.lru_cache(maxsize=64)
+def _link_senders(num_agents: int) -> tuple[int, ...]:
+    return tuple(_flat_sender_index(num_agents).tolist())
+
+
+@functools.lru_cache(maxsize=64)
+def _first_links(num_agents: int) -> np.ndarray:
+    """For each agent, the first link (receiver-major) that carries its message."""
+    return np.array([_link_senders(num_agents).index(agent) for agent in range(num_agents)])
 
 
 def _routed(bits: np.ndarray) -> np.ndarray:
@@ -95,6 +107,55 @@ def route(bits: np.ndarray) -> np.ndarray:
     _require_agent_axis(bits, "bits", 2)
     num_agents = bits.shape[-2]
     return _routed(bits).reshape(*bits.shape[:-2], num_agents, num_agents - 1, bits.shape[-1])
+
+
+def stack_on_links(messages: Sequence[Any]) -> np.ndarray:
+    """Stack the K agents' separate messages straight onto the links: :func:`route` and stacking in one ``np.array``.
+
+    Args:
+        messages: K (at least 2) messages of B bits each, agent ``i``'s at position ``i`` (arrays or sequences).
+
+    Returns:
+        ``np.array`` of the messages in link order, shaped ``(K*(K-1), B)`` for well-formed input: row
+        ``j*(K-1) + s`` is the message of ``sender_index(K)[j, s]``, as in ``route(np.array(messages))``. The dtype is
+        what ``np.array`` makes of the messages, and the shape is not checked: the caller validates both.
+
+    Raises:
+        ValueError: if fewer than two messages are given.
+
+    Example:
+        >>> stack_on_links([[1, 1], [0, 1], [0, 0]]).tolist()  # receiver 0 gets agents 1 and 2, and so on
+        [[0, 1], [0, 0], [1, 1], [0, 0], [1, 1], [0, 1]]
+    """
+    if len(messages) < 2:
+        raise ValueError(f"stack_on_links needs the messages of at least 2 agents, got {len(messages)}")
+    return np.array([messages[sender] for sender in _link_senders(len(messages))])
+
+
+def unroute(links: np.ndarray) -> np.ndarray:
+    """Recover each sender's message from noise-free links: the inverse of :func:`route` (for K >= 2).
+
+    Args:
+        links: array ``(..., K, K-1, B)`` as :func:`route` returns it.
+
+    Returns:
+        New array ``(..., K, B)``: agent ``i``'s message, read from the first link that carries it.
+
+    Raises:
+        ValueError: if ``links`` is not shaped ``(..., K, K-1, B)`` with K >= 2.
+
+    Example:
+        >>> sent = np.arange(6).reshape(3, 2)
+        >>> unroute(route(sent)).tolist()
+        [[0, 1], [2, 3], [4, 5]]
+    """
+    links = np.asarray(links)
+    _require_agent_axis(links, "links", 3)
+    *leading, num_agents, slots, bits = links.shape
+    if num_agents < 2 or slots != num_agents - 1:
+        raise ValueError(f"links must be shaped (..., K, K-1, B) with K >= 2, got {links.shape}")
+    flat = links.reshape(*leading, num_agents * slots, bits)
+    return flat.take(_first_links(num_agents), axis=-2)
 
 
 def flatten_links(links: np.ndarray) -> np.ndarray:
@@ -236,17 +297,47 @@ def corrupt(
         >>> corrupt(clean, 2, BitFlip(1.0), np.random.default_rng(0)).astype(int).tolist()
         [[1, 1], [0, 1]]
     """
-    *leading, num_agents, row_bits = delivered.shape
-    link_shape = (*leading, num_agents, row_bits // message_bits, message_bits)
-    links = delivered
-    if noise is not None:
+    links = unflatten_links(delivered, message_bits)
+    return (links ^ link_flips(links, noise, rng, distance, sender_active)).reshape(delivered.shape)
+
+
+def link_flips(
+    links: np.ndarray,
+    noise: ChannelNoise | None,
+    rng: np.random.Generator | None,
+    distance: np.ndarray | None = None,
+    sender_active: np.ndarray | None = None,
+) -> np.ndarray:
+    """Which bits of noise-free links the channel changes: the noise's flips, and every set bit of a silent sender.
+
+    Args:
+        links: bool ``(N, K, K-1, B)`` (any leading dims), as :func:`route` returns them.
+        noise, rng, distance, sender_active: as for :func:`deliver`.
+
+    Returns:
+        A new bool array shaped like ``links``; the received links are ``links ^`` it.
+
+    Raises:
+        TypeError: if ``noise`` is given without a generator.
+        ValueError: if ``sender_active`` is not shaped ``(N, K)``.
+
+    Example:
+        >>> from wrappers.noise import BitFlip
+        >>> links = route(np.array([[1, 0], [0, 0]], dtype=bool))
+        >>> link_flips(links, BitFlip(1.0), np.random.default_rng(0), sender_active=[True, False]).tolist()
+        [[[False, False]], [[True, True]]]
+    """
+    if noise is None:
+        flips = np.zeros(links.shape, dtype=bool)
+    else:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator when noise is given, got {rng!r}")
-        links = noise(delivered.reshape(link_shape), rng, distance)
+        flips = noise.flips(links, rng, distance)
     if sender_active is not None:
         sender_active = np.asarray(sender_active, dtype=bool)
-        if sender_active.shape != delivered.shape[:-1]:
-            raise ValueError(f"sender_active must have shape {delivered.shape[:-1]}, got {sender_active.shape}")
+        if sender_active.shape != links.shape[:-2]:
+            raise ValueError(f"sender_active must have shape {links.shape[:-2]}, got {sender_active.shape}")
         if np.count_nonzero(sender_active) < sender_active.size:  # nothing to silence when every sender acted
-            links = links.reshape(link_shape) & route(sender_active[..., None])
-    return links.reshape(delivered.shape)
+            active = route(sender_active[..., None])
+            flips = (flips & active) | (links & ~active)  # a silent link delivers zeros
+    return flips

@@ -7,7 +7,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from wrappers.comm import NOISE_SEED_STREAM
-from wrappers.noise import ChannelNoise
+from wrappers.noise import ChannelNoise, DrawnAhead
 from wrappers.routing import deliver, link_distance
 
 __all__ = ["BatchedEnv", "VectorCommChannel"]
@@ -72,6 +72,7 @@ class VectorCommChannel:
         self.venv = venv
         self.message_bits = int(message_bits)
         self.noise = noise
+        self._noise = None if noise is None else DrawnAhead(noise)
         self.distance_metric = distance_metric
         self.num_envs = venv.num_envs
         self.num_agents = venv.num_agents
@@ -91,8 +92,8 @@ class VectorCommChannel:
         if seed is not None or self._rng is None:
             seeds = np.random.SeedSequence() if seed is None else np.random.SeedSequence([int(seed), NOISE_SEED_STREAM])
             self._rng = np.random.Generator(np.random.PCG64(seeds))
-        if self.noise is not None:
-            self.noise.reset(self._rng, self._link_shape)
+        if self._noise is not None:
+            self._noise.reset(self._rng, self._link_shape)
         self._received[:] = 0
         return {"observation": obs, "messages": self._received}, info
 
@@ -111,15 +112,15 @@ class VectorCommChannel:
         distance = None
         if self.noise is not None and self.noise.requires_distance:
             distance = link_distance(self.venv.positions(), self.distance_metric)
-        self._received[:] = deliver(sent, self.noise, self._rng, distance)
+        self._received[:] = deliver(sent, self._noise, self._rng, distance)
         if "final_index" in info:
             index = info["final_index"]
             info["final_messages"] = self._received[index].copy()
             self._received[index] = 0
-            if self.noise is not None:
+            if self._noise is not None:
                 mask = np.zeros(self.num_envs, dtype=bool)
                 mask[index] = True
-                self.noise.reset(self._rng, self._link_shape, mask)
+                self._noise.reset(self._rng, self._link_shape, mask)
         return {"observation": obs, "messages": self._received}, rewards, terminated, truncated, info
 
     def _check_messages(self, messages: np.ndarray) -> np.ndarray:
