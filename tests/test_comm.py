@@ -401,7 +401,7 @@ def test_noisy_channel_rates_end_to_end():
         if not env.agents:
             env.reset()
         messages = random_messages(env, rng)
-        observations, _, _, _, infos = env.step(comm_actions(messages))
+        observations, *_ = env.step(comm_actions(messages))
         sent, received = messages["walker_0"], observations["walker_1"]["messages"]
         sent_zero += np.count_nonzero(sent == 0)
         sent_one += np.count_nonzero(sent == 1)
