@@ -228,16 +228,13 @@ class JointMoves(NamedTuple):
     (the K actions in base 5) index the entry ``p * 5**K + a``.
 
     Args:
-        next_row: (P·A,) int64, the entry's next joint position times ``5**K`` (the row of the next step).
-        next_pos: (P·A, K) int64, the cells after the move.
-        move_code: (P·A, K) int64, every agent's :func:`move_codes`.
+        outcome: (P·A, 1 + 2K) int64; per entry the next joint position times ``5**K`` (the row of the next step),
+            the K cells after the move and every agent's :func:`move_codes`, so that one gather reads all three.
         cell_weights: (K,) int64, a joint position is ``pos @ cell_weights``.
         action_weights: (K,) int64, a joint action is ``actions @ action_weights``.
     """
 
-    next_row: np.ndarray
-    next_pos: np.ndarray
-    move_code: np.ndarray
+    outcome: np.ndarray
     cell_weights: np.ndarray
     action_weights: np.ndarray
 
@@ -245,6 +242,21 @@ class JointMoves(NamedTuple):
     def num_joint_actions(self) -> int:
         """A = 5**K."""
         return NUM_ACTIONS ** len(self.action_weights)
+
+    @property
+    def next_row(self) -> np.ndarray:
+        """(P·A,) the row of the next step."""
+        return self.outcome[:, 0]
+
+    @property
+    def next_pos(self) -> np.ndarray:
+        """(P·A, K) the cells after the move."""
+        return self.outcome[:, 1 : 1 + len(self.cell_weights)]
+
+    @property
+    def move_code(self) -> np.ndarray:
+        """(P·A, K) every agent's :func:`move_codes`."""
+        return self.outcome[:, 1 + len(self.cell_weights) :]
 
 
 @functools.lru_cache(maxsize=4)
@@ -270,7 +282,8 @@ def joint_moves(size: int, num_agents: int) -> JointMoves:
     joint_actions = np.tile(np.arange(actions)[:, None] // action_weights % NUM_ACTIONS, (cells**num_agents, 1))
     next_pos = apply_moves(move_table(size), pos, joint_actions)
     codes = move_codes(size, pos, joint_actions, next_pos != pos)
-    table = JointMoves(next_pos @ cell_weights * actions, next_pos, codes, cell_weights, action_weights)
+    outcome = np.concatenate([(next_pos @ cell_weights * actions)[:, None], next_pos, codes], axis=1)
+    table = JointMoves(outcome, cell_weights, action_weights)
     for array in table:
         array.setflags(write=False)
     return table
@@ -528,10 +541,11 @@ class GridWorld(ABC):
         prev_pos = self.pos
         joint = self._joint
         if joint is not None:
-            entry = actions.dot(joint.action_weights) + self._row
-            self._row = row = joint.next_row[entry]
-            self.pos = pos = joint.next_pos.take(entry, axis=0)
-            codes = joint.move_code.take(entry, axis=0)
+            outcome = joint.outcome.take(actions.dot(joint.action_weights) + self._row, axis=0)
+            k = self.num_agents
+            self._row = row = outcome[:, 0]
+            self.pos = pos = outcome[:, 1 : 1 + k]
+            codes = outcome[:, 1 + k :]
             terminated = row == self._goal_row
         else:
             self.pos = pos = apply_moves(self.move_table, prev_pos, actions)

@@ -4,7 +4,7 @@ Both work on any ``ParallelEnv`` whose agents share one observation space and on
 ``i`` sends at step ``t`` is in the observations that step ``t`` returns, so receivers act on it at ``t+1``; after
 ``reset`` every received message is zeros. A sender that did not act in a step (it has left ``env.agents``) fills
 its slots with zeros. Routing and noise go through :mod:`wrappers.routing` (:func:`~wrappers.routing.stack_on_links`,
-:func:`~wrappers.routing.link_flips`), the functions the batched face's :func:`~wrappers.routing.deliver` uses too.
+:func:`~wrappers.routing.corrupt_links`), the functions the batched face's :func:`~wrappers.routing.deliver` uses too.
 
 Distance protocol: a noise model with ``requires_distance`` (e.g. :class:`wrappers.noise.DistanceBitFlip`) needs the
 base env (``env.unwrapped``) to provide ``agent_positions() -> Mapping[agent, (row, col)]`` giving, after each step,
@@ -53,7 +53,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
 from wrappers.noise import ChannelNoise, DrawnAhead
-from wrappers.routing import DISTANCE_METRICS, link_distance, link_flips, route, stack_on_links, unroute
+from wrappers.routing import DISTANCE_METRICS, corrupt_links, link_distance, route, stack_on_links, unroute
 
 ACTION_KEYS = ("action", "message")
 _ACTION_KEY_SET = frozenset(ACTION_KEYS)
@@ -68,16 +68,15 @@ def _not_lowest_bit(dtype: np.dtype) -> np.ndarray:
     return np.array(~1, dtype=np.int64).astype(dtype)
 
 
-def _is_binary(messages: np.ndarray) -> bool:
-    """Whether ``messages`` is a bool or integer array holding only 0 and 1."""
-    kind = messages.dtype.kind
-    if kind == "b":
-        return True
-    if kind not in "iu":
-        return False
-    if messages.dtype.itemsize == 1:  # delete the 0 and 1 bytes: anything left is another value
-        return not messages.tobytes().translate(None, _ZERO_ONE_BYTES)
-    return not np.count_nonzero(messages & _not_lowest_bit(messages.dtype))
+def _as_bits(messages: np.ndarray) -> np.ndarray | None:
+    """``messages`` as a bool array (a view for 1-byte dtypes) if it is a bool or integer array of only 0 and 1,
+    else None."""
+    dtype = messages.dtype
+    if dtype.itemsize == 1 and dtype.kind in "biu":  # delete the 0 and 1 bytes: anything left is another value
+        return None if messages.tobytes().translate(None, _ZERO_ONE_BYTES) else messages.view(np.bool_)
+    if dtype.kind not in "iu" or np.count_nonzero(messages & _not_lowest_bit(dtype)):
+        return None
+    return messages != 0
 
 
 def _draw_bit_strip(bits: np.ndarray, width: int) -> np.ndarray:
@@ -295,17 +294,19 @@ class CommChannel(_ChannelWrapper):
         """
         if list(actions) != self._agents or len(live_agents) != len(self._agents):
             return None
-        for action in actions.values():
+        inner_actions, messages = {}, []
+        for agent, action in actions.items():
             if type(action) is not dict or action.keys() != _ACTION_KEY_SET:
                 return None
+            inner_actions[agent] = action["action"]
+            messages.append(action["message"])
         try:
-            links = stack_on_links([action["message"] for action in actions.values()])
+            links = stack_on_links(messages)
         except (TypeError, ValueError):  # ragged or not numeric: the slow path says which
             return None
-        if links.shape != self._stacked_shape or not _is_binary(links):
+        clean = _as_bits(links) if links.shape == self._stacked_shape else None
+        if clean is None:
             return None
-        clean = links.view(np.bool_) if links.dtype.itemsize == 1 else links != 0
-        inner_actions = {agent: action["action"] for agent, action in actions.items()}
         return inner_actions, clean.reshape(self._link_bits_shape), None
 
     def _split_some_actions(
@@ -343,7 +344,7 @@ class CommChannel(_ChannelWrapper):
             raise ValueError(
                 f"the message of {agent!r} must have shape ({self.message_bits},), got shape {message.shape}"
             )
-        if not _is_binary(message):
+        if _as_bits(message) is None:
             not_binary = (message != 0) & (message != 1)
             raise ValueError(
                 f"the message of {agent!r} must contain only 0 and 1, got values {np.unique(message[not_binary])}"
@@ -439,14 +440,15 @@ class NoisyChannel(_ChannelWrapper):
         self._agent_index = {agent: index for index, agent in enumerate(env.possible_agents)}
         num_agents = len(self._agent_index)
         self._link_shape = (num_agents, num_agents - 1)
-        self._flips = np.zeros((num_agents, num_agents - 1, env.message_bits), dtype=bool)  # of the last step
+        # the last step's noise-free and received links
+        self._links = self._received = np.zeros((num_agents, num_agents - 1, env.message_bits), dtype=bool)
         self._rng: np.random.Generator | None = None
 
     @property
     def last_corrupted_bits(self) -> np.ndarray:
         """int ``(K,)``: per receiver, in ``possible_agents`` order, the bits of the last step's received messages
         that differ from the sent ones (zeros after reset)."""
-        return np.count_nonzero(self._flips, axis=(1, 2))
+        return np.count_nonzero(self._received ^ self._links, axis=(1, 2))
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Reset the env, (re)seed the channel's generator and reset the noise model.
@@ -473,7 +475,7 @@ class NoisyChannel(_ChannelWrapper):
             seeds = np.random.SeedSequence() if seed is None else np.random.SeedSequence([int(seed), NOISE_SEED_STREAM])
             self._rng = np.random.Generator(np.random.PCG64(seeds))
         self._noise.reset(self._rng, self._link_shape)
-        self._flips = np.zeros(self._flips.shape, dtype=bool)
+        self._links = self._received = np.zeros(self._received.shape, dtype=bool)
         return observations, self._with_counts(infos, observations) if self.count_corrupted else infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
@@ -503,8 +505,8 @@ class NoisyChannel(_ChannelWrapper):
 
     def _transmit(self, links: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
         distance = self._link_distances(observations, senders) if self._needs_distance else None
-        self._flips = flips = link_flips(links, self._noise, self._rng, distance, senders)
-        return links ^ flips
+        self._links, self._received = links, corrupt_links(links, self._noise, self._rng, distance, senders)
+        return self._received
 
     def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray | None) -> np.ndarray:
         positions = self.env.unwrapped.agent_positions()

@@ -132,26 +132,9 @@ class ChannelNoise:
         """
         _check_bits(bits)
         if self.memoryless:
-            return bits ^ self._masked_flips(bits, rng)
+            if_zero, if_one = self.flip_masks(bits.shape, rng)
+            return received_bits(bits, if_zero, ~(if_zero ^ if_one))
         return self._corrupt(bits, rng, distance)
-
-    def flips(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None) -> np.ndarray:
-        """Which bits one call corrupts: ``noise(bits) ^ bits``, one operation cheaper for memoryless models.
-
-        Args:
-            bits, rng, distance: as for :meth:`__call__`.
-
-        Returns:
-            New bool array shaped like ``bits``, True where the received bit differs from the sent one.
-
-        Example:
-            >>> BitFlip(1.0, 0.0).flips(np.array([True, False]), np.random.default_rng(0)).tolist()
-            [False, True]
-        """
-        _check_bits(bits)
-        if self.memoryless:
-            return self._masked_flips(bits, rng)
-        return self._corrupt(bits, rng, distance) ^ bits
 
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Draw the flips of a memoryless model for bit arrays of ``shape``, before seeing the bits.
@@ -174,10 +157,6 @@ class ChannelNoise:
         """
         raise NotImplementedError(f"{self!r} is not memoryless: it corrupts through _corrupt, not flip masks")
 
-    def _masked_flips(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        if_zero, if_one = self.flip_masks(bits.shape, rng)
-        return select_flips(bits, if_zero, if_zero ^ if_one)
-
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
         raise NotImplementedError
 
@@ -187,16 +166,18 @@ class ChannelNoise:
         return Compose(self, other)
 
 
-def select_flips(bits: np.ndarray, if_zero: np.ndarray, differs: np.ndarray) -> np.ndarray:
-    """The flips of ``bits`` under masks ``if_zero`` and ``differs = if_zero ^ if_one``: ``if_zero`` where a bit is 0,
-    ``if_one`` where it is 1 (two operations, where ``np.where`` is several times slower on large arrays).
+def received_bits(bits: np.ndarray, if_zero: np.ndarray, informative: np.ndarray) -> np.ndarray:
+    """What arrives for sent ``bits`` under flip masks ``if_zero`` and ``if_one``: ``if_zero ^ (bits & informative)``.
+
+    ``informative = ~(if_zero ^ if_one)`` is True where a sent 0 and a sent 1 arrive differently, so the received bit
+    still depends on the sent one. Two operations, where ``np.where`` is several times slower on large arrays.
 
     Example:
-        >>> bits = np.array([False, True])
-        >>> select_flips(bits, np.array([True, True]), np.array([False, True])).tolist()
+        >>> bits = np.array([False, True])  # both flip: if_zero = if_one = True, so informative = True
+        >>> received_bits(bits, np.array([True, True]), np.array([True, True])).tolist()
         [True, False]
     """
-    return if_zero ^ (bits & differs)
+    return if_zero ^ (bits & informative)
 
 
 class BitFlip(ChannelNoise):
@@ -538,7 +519,7 @@ class DrawnAhead(ChannelNoise):
         self.memoryless = model.memoryless
         self._shape: tuple[int, ...] | None = None
         self._rng: np.random.Generator | None = None
-        self._if_zero = self._differs = np.zeros((0,), dtype=bool)
+        self._if_zero = self._informative = np.zeros((0,), dtype=bool)
         self._next = self._calls = 0
 
     @property
@@ -562,36 +543,40 @@ class DrawnAhead(ChannelNoise):
 
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """The next call's masks from the block; see :meth:`ChannelNoise.flip_masks`."""
-        if_zero, differs = self._next_masks(tuple(shape), rng)
-        return if_zero, if_zero ^ differs
+        index = self._next_call(tuple(shape), rng)
+        if_zero = self._if_zero[index]
+        return if_zero, ~(if_zero ^ self._informative[index])
 
-    def flips(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None) -> np.ndarray:
-        """The next call's flips of ``bits``; see :meth:`ChannelNoise.flips`."""
+    def __call__(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None) -> np.ndarray:
+        """Corrupt one message per link with the next call's masks; see :meth:`ChannelNoise.__call__`."""
         if not self.memoryless:
-            return super().flips(bits, rng, distance)
-        _check_bits(bits)
+            return super().__call__(bits, rng, distance)
         index = self._next
-        if index == self._calls or rng is not self._rng or bits.shape != self._shape:
+        # the block was drawn for bits of this shape, checked then; every call still checks type and dtype
+        if (
+            index == self._calls
+            or rng is not self._rng
+            or not isinstance(bits, np.ndarray)
+            or bits.shape != self._shape
+            or bits.dtype != np.bool_
+        ):
+            _check_bits(bits)
             index = self._draw_block(bits.shape, rng)
         self._next = index + 1
-        return self._if_zero[index] ^ (bits & self._differs[index])  # select_flips, inlined on this per-step path
+        return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this per-step path
 
-    def _masked_flips(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        if_zero, differs = self._next_masks(bits.shape, rng)
-        return select_flips(bits, if_zero, differs)
-
-    def _next_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def _next_call(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
         index = self._next
         if index == self._calls or rng is not self._rng or shape != self._shape:
             index = self._draw_block(shape, rng)
         self._next = index + 1
-        return self._if_zero[index], self._differs[index]
+        return index
 
     def _draw_block(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
-        """Draw the masks of a new block of calls on bits of ``shape``; returns the index of the first call."""
+        """Draw the masks of a new block of calls on bits of ``shape``; returns the first call's index, 0."""
         calls = max(1, self.block_bits // max(1, int(np.prod(shape))))
         if_zero, if_one = self.model.flip_masks((calls, *shape), rng)
-        self._if_zero, self._differs = if_zero, if_zero ^ if_one
+        self._if_zero, self._informative = if_zero, ~(if_zero ^ if_one)
         self._shape, self._rng, self._calls = shape, rng, calls
         return 0
 
@@ -610,7 +595,7 @@ __all__ = [
     "DrawnAhead",
     "GilbertElliott",
     "MessageDrop",
-    "select_flips",
+    "received_bits",
     "uniform_draws",
 ]
 

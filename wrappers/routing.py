@@ -298,24 +298,24 @@ def corrupt(
         [[1, 1], [0, 1]]
     """
     links = unflatten_links(delivered, message_bits)
-    return (links ^ link_flips(links, noise, rng, distance, sender_active)).reshape(delivered.shape)
+    return corrupt_links(links, noise, rng, distance, sender_active).reshape(delivered.shape)
 
 
-def link_flips(
+def corrupt_links(
     links: np.ndarray,
     noise: ChannelNoise | None,
     rng: np.random.Generator | None,
     distance: np.ndarray | None = None,
     sender_active: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Which bits of noise-free links the channel changes: the noise's flips, and every set bit of a silent sender.
+    """:func:`corrupt` on links: pass noise-free links through the noise, then silence the inactive senders' links.
 
     Args:
         links: bool ``(N, K, K-1, B)`` (any leading dims), as :func:`route` returns them.
         noise, rng, distance, sender_active: as for :func:`deliver`.
 
     Returns:
-        A new bool array shaped like ``links``; the received links are ``links ^`` it.
+        A new bool array shaped like ``links``: what every receiver gets on every link.
 
     Raises:
         TypeError: if ``noise`` is given without a generator.
@@ -324,20 +324,19 @@ def link_flips(
     Example:
         >>> from wrappers.noise import BitFlip
         >>> links = route(np.array([[1, 0], [0, 0]], dtype=bool))
-        >>> link_flips(links, BitFlip(1.0), np.random.default_rng(0), sender_active=[True, False]).tolist()
-        [[[False, False]], [[True, True]]]
+        >>> corrupt_links(links, BitFlip(1.0), np.random.default_rng(0), sender_active=[True, False]).tolist()
+        [[[False, False]], [[False, True]]]
     """
     if noise is None:
-        flips = np.zeros(links.shape, dtype=bool)
+        received = links.copy()
     else:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator when noise is given, got {rng!r}")
-        flips = noise.flips(links, rng, distance)
+        received = noise(links, rng, distance)
     if sender_active is not None:
         sender_active = np.asarray(sender_active, dtype=bool)
         if sender_active.shape != links.shape[:-2]:
             raise ValueError(f"sender_active must have shape {links.shape[:-2]}, got {sender_active.shape}")
         if np.count_nonzero(sender_active) < sender_active.size:  # nothing to silence when every sender acted
-            active = route(sender_active[..., None])
-            flips = (flips & active) | (links & ~active)  # a silent link delivers zeros
-    return flips
+            received &= route(sender_active[..., None])
+    return received
