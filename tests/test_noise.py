@@ -4,7 +4,7 @@ determinism, composition, reprs and input validation."""
 import numpy as np
 import pytest
 
-from wrappers.noise import BitFlip, ChannelNoise, Compose, DistanceBitFlip, GilbertElliott, MessageDrop
+from wrappers.noise import BitFlip, ChannelNoise, Compose, DistanceBitFlip, DrawnAhead, GilbertElliott, MessageDrop
 
 Z = 5.0
 
@@ -286,3 +286,98 @@ def test_draw_threshold_is_an_exact_bernoulli(p):
     draws = uniform_draws((2_000_000,), rng)
     rate = threshold.events(draws, rng).mean()
     assert abs(rate - p) <= 5 * np.sqrt(p * (1 - p) / draws.size) + 1e-12
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# memoryless models: flip masks, their composition, and masks drawn ahead for many calls
+# ---------------------------------------------------------------------------------------------------------------
+def test_memoryless_models_are_marked():
+    assert BitFlip(0.1).memoryless and MessageDrop(0.1).memoryless
+    assert not GilbertElliott(0.1, 0.2).memoryless and not DistanceBitFlip(0.1, 0.2, 1).memoryless
+    assert (MessageDrop(0.1) | BitFlip(0.2)).memoryless
+    assert not (MessageDrop(0.1) | GilbertElliott(0.1, 0.2)).memoryless
+    with pytest.raises(NotImplementedError, match="not memoryless"):
+        GilbertElliott(0.1, 0.2).flip_masks((2, 3), np.random.default_rng(0))
+
+
+def test_flip_masks_rates_and_message_drop_structure():
+    rng = np.random.default_rng(20)
+    if_zero, if_one = BitFlip(0.1, 0.05).flip_masks((50000, 8), rng)
+    assert_rate(np.count_nonzero(if_zero), if_zero.size, 0.1)
+    assert_rate(np.count_nonzero(if_one), if_one.size, 0.05)
+    if_zero, if_one = MessageDrop(0.3).flip_masks((40000, 2, 1, 6), rng)
+    assert not if_zero.any()
+    np.testing.assert_array_equal(if_one, np.repeat(if_one[..., :1], 6, axis=-1))  # whole messages
+    assert_rate(np.count_nonzero(if_one[..., 0]), if_one[..., 0].size, 0.3)
+
+
+@pytest.mark.parametrize(
+    "models",
+    [(MessageDrop(0.3), BitFlip(0.1, 0.05)), (BitFlip(0.2, 0.4), MessageDrop(0.5)), (BitFlip(0.3), BitFlip(0.1, 0.6))],
+    ids=repr,
+)
+def test_composed_masks_equal_applying_the_models_in_turn(models):
+    bits = random_bits((3000, 3, 2, 8), seed=21)
+    composed = Compose(*models)(bits, np.random.default_rng(22))
+    rng = np.random.default_rng(22)
+    in_turn = bits
+    for model in models:
+        in_turn = model(in_turn, rng)
+    np.testing.assert_array_equal(composed, in_turn)
+
+
+def test_drawn_ahead_serves_the_models_own_draws_one_call_at_a_time():
+    calls, shape = 64, (2, 1, 40)
+    bits = random_bits((calls, *shape), seed=23)
+    for model in (BitFlip(0.1, 0.05), MessageDrop(0.2) | BitFlip(0.3)):
+        ahead = DrawnAhead(model, block_bits=calls * 80)
+        rng = np.random.default_rng(24)
+        one_by_one = np.stack([ahead(bits[t], rng) for t in range(calls)])
+        assert ahead.calls_left == 0
+        np.testing.assert_array_equal(one_by_one, model(bits, np.random.default_rng(24)))
+
+
+def test_drawn_ahead_rates_and_independence_over_many_small_calls():
+    ahead, rng = DrawnAhead(BitFlip(0.1, 0.05)), np.random.default_rng(25)
+    bits = random_bits((30000, 2, 1, 8), seed=26)
+    flipped = np.stack([ahead(step_bits, rng) for step_bits in bits]) != bits
+    assert_rate(np.count_nonzero(flipped & ~bits), np.count_nonzero(~bits), 0.1)
+    assert_rate(np.count_nonzero(flipped & bits), np.count_nonzero(bits), 0.05)
+    errors = flipped.sum(axis=-1)  # per call and link
+    assert_uncorrelated(errors[:, 0, 0], errors[:, 1, 0])  # across links
+    assert_uncorrelated(errors[:-1, 0, 0], errors[1:, 0, 0])  # across calls, also across block boundaries
+    assert_uncorrelated(flipped[:, 0, 0, 0], flipped[:, 0, 0, 1])  # across bits
+
+
+def test_drawn_ahead_starts_a_new_block_for_a_new_shape_or_generator():
+    ahead, rng = DrawnAhead(BitFlip(0.5), block_bits=800), np.random.default_rng(27)
+    zeros = np.zeros((2, 1, 40), dtype=bool)
+    first = ahead(zeros, rng)
+    assert ahead.calls_left == 9
+    assert not np.array_equal(ahead(zeros, rng), first)  # the next call's masks, not the same again
+    ahead(np.zeros((3, 2, 40), dtype=bool), rng)
+    assert ahead.calls_left == 3 - 1  # 800 // 240 calls in the new block
+    np.testing.assert_array_equal(ahead(zeros, np.random.default_rng(27)), first)  # a reseeded generator restarts
+    with pytest.raises(TypeError, match="bool numpy array"):
+        ahead(np.zeros((2, 1, 40), dtype=np.int8), rng)
+
+
+def test_drawn_ahead_passes_stateful_models_through():
+    bits = random_bits((50, 2, 1, 16), seed=28)
+    plain, ahead = GilbertElliott(0.2, 0.3, 0.05, 0.5), DrawnAhead(GilbertElliott(0.2, 0.3, 0.05, 0.5))
+    plain_rng, ahead_rng = np.random.default_rng(29), np.random.default_rng(29)
+    plain.reset(plain_rng, bits.shape[1:-1])
+    ahead.reset(ahead_rng, bits.shape[1:-1])
+    for step_bits in bits:
+        np.testing.assert_array_equal(ahead(step_bits, ahead_rng), plain(step_bits, plain_rng))
+    assert not ahead.memoryless and DrawnAhead(DistanceBitFlip(0.1, 0.2, 1)).requires_distance
+
+
+def test_drawn_ahead_refuses_bad_arguments():
+    with pytest.raises(TypeError, match="ChannelNoise"):
+        DrawnAhead("BitFlip")
+    with pytest.raises(TypeError, match="block_bits"):
+        DrawnAhead(BitFlip(0.1), block_bits=1.5)
+    with pytest.raises(ValueError, match="got 0"):
+        DrawnAhead(BitFlip(0.1), block_bits=0)
+    assert repr(DrawnAhead(BitFlip(0.1), 64)) == "DrawnAhead(BitFlip(p01=0.1, p10=0.1), block_bits=64)"

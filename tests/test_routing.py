@@ -4,7 +4,18 @@ import numpy as np
 import pytest
 
 from wrappers.noise import BitFlip
-from wrappers.routing import deliver, flatten_links, link_distance, route, sender_index, unflatten_links
+from wrappers.routing import (
+    corrupt,
+    corrupt_links,
+    deliver,
+    flatten_links,
+    link_distance,
+    route,
+    sender_index,
+    stack_on_links,
+    unflatten_links,
+    unroute,
+)
 
 
 @pytest.mark.parametrize("num_agents", [1, 2, 3, 5])
@@ -103,3 +114,38 @@ def test_deliver_rejects_bad_inputs():
         deliver(np.zeros((1, 2, 3), dtype=bool), BitFlip(0.1))
     with pytest.raises(ValueError, match=r"\(1, 2\)"):
         deliver(np.zeros((1, 2, 3), dtype=bool), sender_active=np.ones(3, dtype=bool))
+
+
+@pytest.mark.parametrize("num_agents", [2, 3, 5])
+def test_stacking_separate_messages_on_links_equals_routing_them(num_agents):
+    rng = np.random.default_rng(5)
+    messages = [(rng.random(6) < 0.5).astype(np.int8) for _ in range(num_agents)]
+    stacked = stack_on_links(messages)
+    assert stacked.shape == (num_agents * (num_agents - 1), 6) and stacked.dtype == np.int8
+    np.testing.assert_array_equal(stacked.reshape(num_agents, num_agents - 1, 6), route(np.array(messages)))
+    with pytest.raises(ValueError, match="at least 2 agents, got 1"):
+        stack_on_links(messages[:1])
+
+
+@pytest.mark.parametrize("num_agents", [2, 3, 4])
+def test_unroute_inverts_route_over_leading_dims(num_agents):
+    sent = np.random.default_rng(6).random((5, num_agents, 7)) < 0.5
+    np.testing.assert_array_equal(unroute(route(sent)), sent)
+    with pytest.raises(ValueError, match=r"\(3, 3, 7\)"):
+        unroute(np.zeros((3, 3, 7)))
+
+
+def test_corrupt_links_matches_corrupt_and_silences_on_links():
+    rng = np.random.default_rng(7)
+    sent = rng.random((4, 3, 5)) < 0.5
+    active = rng.random((4, 3)) < 0.6
+    flat = corrupt(deliver(sent), 5, BitFlip(0.3, 0.1), np.random.default_rng(8), sender_active=active)
+    links = corrupt_links(route(sent), BitFlip(0.3, 0.1), np.random.default_rng(8), sender_active=active)
+    np.testing.assert_array_equal(flat, flatten_links(links))
+    np.testing.assert_array_equal(links & ~route(active[..., None]), np.zeros_like(links))
+    clean = route(sent)
+    untouched = corrupt_links(clean, None, None)
+    np.testing.assert_array_equal(untouched, clean)
+    assert untouched is not clean
+    with pytest.raises(ValueError, match=r"\(4, 3\)"):
+        corrupt_links(clean, None, None, sender_active=np.ones(3, dtype=bool))

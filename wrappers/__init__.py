@@ -2,8 +2,19 @@
 
 from wrappers.comm import CommChannel, NoisyChannel
 from wrappers.flatten import FlattenComm
-from wrappers.noise import BitFlip, ChannelNoise, Compose, DistanceBitFlip, GilbertElliott, MessageDrop
-from wrappers.routing import corrupt, deliver, flatten_links, link_distance, route, sender_index, unflatten_links
+from wrappers.noise import BitFlip, ChannelNoise, Compose, DistanceBitFlip, DrawnAhead, GilbertElliott, MessageDrop
+from wrappers.routing import (
+    corrupt,
+    corrupt_links,
+    deliver,
+    flatten_links,
+    link_distance,
+    route,
+    sender_index,
+    stack_on_links,
+    unflatten_links,
+    unroute,
+)
 from wrappers.vector import VectorCommChannel
 
 __all__ = [
@@ -12,16 +23,20 @@ __all__ = [
     "CommChannel",
     "Compose",
     "DistanceBitFlip",
+    "DrawnAhead",
     "FlattenComm",
     "GilbertElliott",
     "MessageDrop",
     "NoisyChannel",
     "VectorCommChannel",
     "corrupt",
+    "corrupt_links",
     "deliver",
     "flatten_links",
     "link_distance",
     "route",
     "sender_index",
+    "stack_on_links",
     "unflatten_links",
+    "unroute",
 ]

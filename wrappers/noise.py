@@ -7,6 +7,10 @@ link. All randomness comes from the ``np.random.Generator`` passed in, drawn in 
 
 Models compose in order with :class:`Compose` or the ``|`` operator: ``MessageDrop(0.1) | BitFlip(0.1, 0.05)`` first
 loses whole messages, then flips bits of what is left (a lost message is all zeros, so it may then gain flipped ones).
+
+Memoryless models (:class:`BitFlip`, :class:`MessageDrop` and compositions of them) are defined by their flip masks
+(:meth:`ChannelNoise.flip_masks`), drawn before seeing the bits; :class:`DrawnAhead` draws them for many calls at
+once, which is how both channel faces use every model.
 """
 
 from __future__ import annotations
