@@ -41,9 +41,16 @@ def test_comm_ids_carry_the_paper_settings(env_id, noise):
 
 @pytest.mark.parametrize(
     "noise_factory",
-    [lambda: None, lambda: BitFlip(0.1, 0.05), lambda: GilbertElliott(0.1, 0.3, 0.01, 0.4), lambda: MessageDrop(0.2)],
+    [
+        lambda: None,
+        lambda: BitFlip(0.1, 0.05),
+        lambda: GilbertElliott(0.1, 0.3, 0.01, 0.4),
+        lambda: MessageDrop(0.2),
+        lambda: MessageDrop(0.2) | BitFlip(0.1, 0.05),
+    ],
 )
 def test_both_faces_deliver_the_same_bits(noise_factory):
+    """1200 steps: for the memoryless models, over three blocks of drawn-ahead masks (341 steps of 24 bits each)."""
     bits, seed = 12, 21
     kwargs = {"size": 5, "max_cycles": 20}
     env = CommChannel(HiddenGoal(**kwargs), message_bits=bits)
