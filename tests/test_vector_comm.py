@@ -129,3 +129,33 @@ def test_batched_bad_input():
         VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 0)
     with pytest.raises(TypeError, match="noise"):
         VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4, noise=0.1)
+
+
+@pytest.mark.parametrize("env_id", ["commgrid/HiddenGoalNoisyComm-v0", "commgrid/CoordinatedSearchNoisyComm-v0"])
+def test_pickled_and_copied_noisy_envs_continue_identically_mid_block(env_id):
+    import copy
+    import pickle
+
+    env = commgrid.make_parallel(env_id, size=6)
+    env.reset(seed=5)
+    rng = np.random.default_rng(1)
+
+    def random_actions():
+        message = {a: rng.integers(0, 2, 40).astype(np.int8) for a in env.agents}
+        return {a: {"action": int(rng.integers(5)), "message": message[a]} for a in env.agents}
+
+    for _ in range(30):  # part-way through the first block of drawn-ahead masks
+        if not env.agents:
+            env.reset()
+        env.step(random_actions())
+    clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    for _ in range(300):  # and across the next block boundaries
+        if not env.agents:
+            for e in (env, *clones):
+                e.reset()
+        actions = random_actions()
+        expected, *_ = env.step(actions)
+        for clone in clones:
+            got, *_ = clone.step(actions)
+            for agent in expected:
+                np.testing.assert_array_equal(got[agent]["messages"], expected[agent]["messages"])

@@ -137,7 +137,7 @@ class ChannelNoise:
         _check_bits(bits)
         if self.memoryless:
             if_zero, if_one = self.flip_masks(bits.shape, rng)
-            return received_bits(bits, if_zero, ~(if_zero ^ if_one))
+            return received_bits(bits, if_zero, if_zero == if_one)
         return self._corrupt(bits, rng, distance)
 
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -173,7 +173,7 @@ class ChannelNoise:
 def received_bits(bits: np.ndarray, if_zero: np.ndarray, informative: np.ndarray) -> np.ndarray:
     """What arrives for sent ``bits`` under flip masks ``if_zero`` and ``if_one``: ``if_zero ^ (bits & informative)``.
 
-    ``informative = ~(if_zero ^ if_one)`` is True where a sent 0 and a sent 1 arrive differently, so the received bit
+    ``informative = if_zero == if_one`` is True where a sent 0 and a sent 1 arrive differently, so the received bit
     still depends on the sent one. Two operations, where ``np.where`` is several times slower on large arrays.
 
     Example:
@@ -549,7 +549,7 @@ class DrawnAhead(ChannelNoise):
         """The next call's masks from the block; see :meth:`ChannelNoise.flip_masks`."""
         index = self._next_call(tuple(shape), rng)
         if_zero = self._if_zero[index]
-        return if_zero, ~(if_zero ^ self._informative[index])
+        return if_zero, if_zero == self._informative[index]
 
     def __call__(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None) -> np.ndarray:
         """Corrupt one message per link with the next call's masks; see :meth:`ChannelNoise.__call__`."""
@@ -580,7 +580,7 @@ class DrawnAhead(ChannelNoise):
         """Draw the masks of a new block of calls on bits of ``shape``; returns the first call's index, 0."""
         calls = max(1, self.block_bits // max(1, int(np.prod(shape))))
         if_zero, if_one = self.model.flip_masks((calls, *shape), rng)
-        self._if_zero, self._informative = if_zero, ~(if_zero ^ if_one)
+        self._if_zero, self._informative = if_zero, if_zero == if_one
         self._shape, self._rng, self._calls = shape, rng, calls
         return 0
 
