@@ -7,8 +7,9 @@ Shapes, with ``K`` agents and ``B`` bits per message, over any leading (batch) d
   the senders of ``j`` being the agents in order with ``j`` skipped (:func:`sender_index`);
 - delivered ``(..., K, (K-1)*B)``: the links of each receiver laid end to end, sender-major, as observations carry them.
 
-The PettingZoo faces (:mod:`wrappers.comm`) and the batched face both call :func:`deliver`, so there is one
-implementation of the channel.
+One implementation of the channel serves both faces: the batched face calls :func:`deliver` (route, then
+:func:`corrupt_links`), and the PettingZoo faces (:mod:`wrappers.comm`), which get one message per agent, route while
+stacking them (:func:`stack_on_links`, the same sender order) and then call :func:`corrupt_links`.
 """
 
 from __future__ import annotations
