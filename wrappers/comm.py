@@ -52,6 +52,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
+from wrappers._checks import positive_int
 from wrappers.noise import ChannelNoise, DrawnAhead
 from wrappers.routing import DISTANCE_METRICS, corrupt_links, link_distance, route, stack_on_links, unroute
 
@@ -139,10 +140,7 @@ class CommChannel(_ChannelWrapper):
     def __init__(self, env: ParallelEnv, message_bits: int = 40):
         if not isinstance(env, ParallelEnv):
             raise TypeError(f"env must be a pettingzoo ParallelEnv, got {type(env).__name__}")
-        if isinstance(message_bits, bool) or not isinstance(message_bits, numbers.Integral):
-            raise TypeError(f"message_bits must be an int, got {message_bits!r}")
-        if message_bits < 1:
-            raise ValueError(f"message_bits must be at least 1, got {message_bits!r}")
+        message_bits = positive_int("message_bits", message_bits)
         super().__init__(env)
         agents = list(env.possible_agents)
         if len(agents) < 2:
@@ -159,7 +157,7 @@ class CommChannel(_ChannelWrapper):
                         f"CommChannel needs agents that share spaces: the {kind} space of {agent!r} is {space}, "
                         f"but that of {agents[0]!r} is {reference}"
                     )
-        self.message_bits = int(message_bits)
+        self.message_bits = message_bits
         self._agent_index = {agent: index for index, agent in enumerate(agents)}
         shared_action_space = spaces.Dict(action=action_space, message=spaces.MultiBinary(self.message_bits))
         shared_observation_space = spaces.Dict(
@@ -440,15 +438,14 @@ class NoisyChannel(_ChannelWrapper):
         self._agent_index = {agent: index for index, agent in enumerate(env.possible_agents)}
         num_agents = len(self._agent_index)
         self._link_shape = (num_agents, num_agents - 1)
-        # the last step's noise-free and received links
-        self._links = self._received = np.zeros((num_agents, num_agents - 1, env.message_bits), dtype=bool)
+        self._received = np.zeros((num_agents, num_agents - 1, env.message_bits), dtype=bool)  # the last step's
         self._rng: np.random.Generator | None = None
 
     @property
     def last_corrupted_bits(self) -> np.ndarray:
         """int ``(K,)``: per receiver, in ``possible_agents`` order, the bits of the last step's received messages
         that differ from the sent ones (zeros after reset)."""
-        return np.count_nonzero(self._received ^ self._links, axis=(1, 2))
+        return np.count_nonzero(self._received ^ self.env._links, axis=(1, 2))  # against the noise-free links
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Reset the env, (re)seed the channel's generator and reset the noise model.
@@ -475,7 +472,7 @@ class NoisyChannel(_ChannelWrapper):
             seeds = np.random.SeedSequence() if seed is None else np.random.SeedSequence([int(seed), NOISE_SEED_STREAM])
             self._rng = np.random.Generator(np.random.PCG64(seeds))
         self._noise.reset(self._rng, self._link_shape)
-        self._links = self._received = np.zeros(self._received.shape, dtype=bool)
+        self._received = np.zeros(self._received.shape, dtype=bool)
         return observations, self._with_counts(infos, observations) if self.count_corrupted else infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
@@ -505,7 +502,7 @@ class NoisyChannel(_ChannelWrapper):
 
     def _transmit(self, links: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
         distance = self._link_distances(observations, senders) if self._needs_distance else None
-        self._links, self._received = links, corrupt_links(links, self._noise, self._rng, distance, senders)
+        self._received = corrupt_links(links, self._noise, self._rng, distance, senders)
         return self._received
 
     def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray | None) -> np.ndarray:

@@ -19,13 +19,7 @@ import numbers
 
 import numpy as np
 
-
-def _probability(name: str, value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number in [0, 1], got {value!r}")
-    if not 0.0 <= float(value) <= 1.0:
-        raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-    return float(value)
+from wrappers._checks import positive_int, probability
 
 
 class DrawThreshold:
@@ -204,8 +198,8 @@ class BitFlip(ChannelNoise):
     memoryless = True
 
     def __init__(self, p01: float, p10: float | None = None):
-        self.p01 = _probability("p01", p01)
-        self.p10 = self.p01 if p10 is None else _probability("p10", p10)
+        self.p01 = probability("p01", p01)
+        self.p10 = self.p01 if p10 is None else probability("p10", p10)
         self._if_zero, self._if_one = DrawThreshold(self.p01), DrawThreshold(self.p10)
 
     @property
@@ -240,7 +234,7 @@ class MessageDrop(ChannelNoise):
     memoryless = True
 
     def __init__(self, p: float):
-        self.p = _probability("p", p)
+        self.p = probability("p", p)
 
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """A lost message turns its ones to zeros; see :meth:`ChannelNoise.flip_masks`."""
@@ -279,12 +273,12 @@ class GilbertElliott(ChannelNoise):
     """
 
     def __init__(self, p_good_to_bad: float, p_bad_to_good: float, flip_good: float = 0.0, flip_bad: float = 0.5):
-        self.p_good_to_bad = _probability("p_good_to_bad", p_good_to_bad)
-        self.p_bad_to_good = _probability("p_bad_to_good", p_bad_to_good)
+        self.p_good_to_bad = probability("p_good_to_bad", p_good_to_bad)
+        self.p_bad_to_good = probability("p_bad_to_good", p_bad_to_good)
         if self.p_bad_to_good == 0.0:
             raise ValueError(f"p_bad_to_good must be positive (the bad state must be left), got {p_bad_to_good!r}")
-        self.flip_good = _probability("flip_good", flip_good)
-        self.flip_bad = _probability("flip_bad", flip_bad)
+        self.flip_good = probability("flip_good", flip_good)
+        self.flip_bad = probability("flip_bad", flip_bad)
         self._flip_rates = np.array([self.flip_good, self.flip_bad], dtype=np.float32)
         self._leave_rates = np.array([self.p_good_to_bad, self.p_bad_to_good], dtype=np.float32)
         self._bad: np.ndarray | None = None
@@ -391,8 +385,8 @@ class DistanceBitFlip(ChannelNoise):
     requires_distance = True
 
     def __init__(self, p_near: float, p_far: float, radius: float):
-        self.p_near = _probability("p_near", p_near)
-        self.p_far = _probability("p_far", p_far)
+        self.p_near = probability("p_near", p_near)
+        self.p_far = probability("p_far", p_far)
         if isinstance(radius, bool) or not isinstance(radius, numbers.Real):
             raise TypeError(f"radius must be a finite non-negative number, got {radius!r}")
         if not 0 <= radius < np.inf:
@@ -513,12 +507,8 @@ class DrawnAhead(ChannelNoise):
     def __init__(self, model: ChannelNoise, block_bits: int = 8192) -> None:
         if not isinstance(model, ChannelNoise):
             raise TypeError(f"DrawnAhead takes a ChannelNoise model, got {model!r}")
-        if isinstance(block_bits, bool) or not isinstance(block_bits, numbers.Integral):
-            raise TypeError(f"block_bits must be an int, got {block_bits!r}")
-        if block_bits < 1:
-            raise ValueError(f"block_bits must be at least 1, got {block_bits!r}")
         self.model = model
-        self.block_bits = int(block_bits)
+        self.block_bits = positive_int("block_bits", block_bits)
         self.requires_distance = model.requires_distance
         self.memoryless = model.memoryless
         self._shape: tuple[int, ...] | None = None

@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from wrappers._checks import positive_int
+
 if TYPE_CHECKING:
     from wrappers.noise import ChannelNoise
 
@@ -75,11 +77,7 @@ def sender_index(num_agents: int) -> np.ndarray:
                [0, 2],
                [0, 1]])
     """
-    if isinstance(num_agents, bool) or not isinstance(num_agents, (int, np.integer)):
-        raise TypeError(f"num_agents must be an int, got {num_agents!r}")
-    if num_agents < 1:
-        raise ValueError(f"num_agents must be at least 1, got {num_agents!r}")
-    return _sender_index(int(num_agents))
+    return _sender_index(positive_int("num_agents", num_agents))
 
 
 def _require_agent_axis(array: np.ndarray, name: str, trailing: int) -> None:
