@@ -276,7 +276,7 @@ def test_bad_constructions_are_refused():
         CommChannel(LineWalk(num_agents=3, odd_agent=True))
     with pytest.raises(ValueError, match="at least two possible agents, got \\['walker_0'\\]"):
         CommChannel(LineWalk(num_agents=1))
-    with pytest.raises(ValueError, match="message_bits must be at least 1, got 0"):
+    with pytest.raises(ValueError, match="message_bits must be >= 1, got 0"):
         CommChannel(LineWalk(), message_bits=0)
     with pytest.raises(TypeError, match="message_bits must be an int, got '8'"):
         CommChannel(LineWalk(), message_bits="8")
