@@ -26,8 +26,8 @@ import commgrid
 from baselines.codec import SharedKey, bits_per_symbol
 from baselines.estimators import KeyContext, MessageEstimator, make_estimator
 from baselines.networks import Actor, CentralCritic, NetworkConfig, network_config
-from baselines.sb3_vecenv import vantage_plane_index
 from baselines.threads import torch_threads
+from commgrid.state import vantage_plane_index
 from wrappers.noise import noise_from_config, noise_to_config
 from wrappers.routing import route, sender_index
 from wrappers.vector import VectorCommChannel

@@ -24,30 +24,11 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
-from wrappers.routing import route, sender_index
+from commgrid.state import vantage_plane_index
+from wrappers.routing import route
 from wrappers.vector import VectorCommChannel
 
-__all__ = ["CommVecEnv", "SupersuitVecEnv", "vantage_plane_index"]
-
-
-def vantage_plane_index(num_agents: int) -> np.ndarray:
-    """Plane order of the global state from each agent's vantage: its own position and goal planes, then the others'.
-
-    The global state holds, for every agent in order, its position plane then its goal plane (2K planes).
-
-    Args:
-        num_agents: K (≥ 1).
-
-    Returns:
-        int array (K, 2K): row ``i`` lists the state planes in agent ``i``'s order.
-
-    Example:
-        >>> vantage_plane_index(3).tolist()
-        [[0, 1, 2, 3, 4, 5], [2, 3, 0, 1, 4, 5], [4, 5, 0, 1, 2, 3]]
-    """
-    agents = np.arange(num_agents)[:, None]
-    order = np.concatenate([agents, sender_index(num_agents)], axis=1)
-    return (2 * order[:, :, None] + np.arange(2)).reshape(num_agents, 2 * num_agents)
+__all__ = ["CommVecEnv", "SupersuitVecEnv"]
 
 
 def _random_seed() -> int:

@@ -15,8 +15,9 @@ from supersuit import concat_vec_envs_v1, pettingzoo_env_to_vec_env_v1
 
 import commgrid
 from baselines.rcl import GridCommExtractor
-from baselines.sb3_vecenv import CommVecEnv, SupersuitVecEnv, vantage_plane_index
+from baselines.sb3_vecenv import CommVecEnv, SupersuitVecEnv
 from commgrid import HiddenGoal
+from commgrid.state import vantage_plane_index
 from wrappers import BitFlip, CommChannel, FlattenComm, VectorCommChannel, sender_index
 
 TINY_EXTRACTOR = {"conv_channels": 4, "message_dim": 8, "features_dim": 16}
