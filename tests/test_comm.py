@@ -1,4 +1,4 @@
-"""CommChannel and NoisyChannel: PettingZoo API, message timing and routing, validation, seeding and noise."""
+"""CommChannel, noise-free and noisy, and the NoisyChannel alias: API, timing, routing, checks, seeding, noise."""
 
 import warnings
 from typing import ClassVar
@@ -129,9 +129,9 @@ def run_api_checks(env):
     "wrap",
     [
         lambda env: CommChannel(env, message_bits=8),
-        lambda env: NoisyChannel(CommChannel(env, 8), BitFlip(0.1, 0.05)),
-        lambda env: NoisyChannel(CommChannel(env, 8), MessageDrop(0.2) | GilbertElliott(0.1, 0.3)),
-        lambda env: NoisyChannel(CommChannel(env, 8), DistanceBitFlip(0.0, 0.5, 2), distance_metric="chebyshev"),
+        lambda env: CommChannel(env, 8, noise=BitFlip(0.1, 0.05)),
+        lambda env: CommChannel(env, 8, noise=MessageDrop(0.2) | GilbertElliott(0.1, 0.3)),
+        lambda env: CommChannel(env, 8, noise=DistanceBitFlip(0.0, 0.5, 2), distance_metric="chebyshev"),
     ],
     ids=["clean", "bitflip", "drop+burst", "distance"],
 )
@@ -282,21 +282,70 @@ def test_bad_constructions_are_refused():
         CommChannel(LineWalk(), message_bits="8")
     with pytest.raises(TypeError, match="ParallelEnv, got str"):
         CommChannel("line_walk")
-    comm = CommChannel(LocatedLineWalk())
-    with pytest.raises(TypeError, match="wraps a CommChannel, got LineWalk"):
-        NoisyChannel(LineWalk(), BitFlip(0.1))
-    with pytest.raises(TypeError, match="wraps a CommChannel, got NoisyChannel"):
-        NoisyChannel(NoisyChannel(comm, BitFlip(0.1)), BitFlip(0.1))
-    with pytest.raises(TypeError, match=r"ChannelNoise model, got 0\.1"):
-        NoisyChannel(comm, 0.1)
-    with pytest.raises(ValueError, match="'euclid'"):
-        NoisyChannel(comm, BitFlip(0.1), distance_metric="euclid")
+    with pytest.raises(TypeError, match=r"noise must be a wrappers.noise.ChannelNoise model or None, got 0\.1"):
+        CommChannel(LocatedLineWalk(), noise=0.1)
+    with pytest.raises(ValueError, match=r"distance_metric.*'euclid'"):
+        CommChannel(LocatedLineWalk(), noise=BitFlip(0.1), distance_metric="euclid")
     with pytest.raises(ValueError, match=r"DistanceBitFlip.*LineWalk has no agent_positions"):
-        NoisyChannel(CommChannel(LineWalk()), DistanceBitFlip(0.1, 0.2, 1))
+        CommChannel(LineWalk(), noise=DistanceBitFlip(0.1, 0.2, 1))
+    with pytest.raises(ValueError, match="message_space must be one of 'multibinary', 'multidiscrete', got 'bits'"):
+        CommChannel(LineWalk(), message_space="bits")
+
+
+def test_noisy_channel_is_an_alias_of_comm_channel_with_noise():
+    comm = CommChannel(LocatedLineWalk(num_agents=2), 6, message_space="multidiscrete")
+    noisy = NoisyChannel(comm, BitFlip(0.1, 0.05), count_corrupted=True)
+    assert isinstance(noisy, CommChannel) and noisy.env is comm.env
+    assert (noisy.message_bits, noisy.message_space, noisy.count_corrupted) == (6, "multidiscrete", True)
+    assert repr(noisy.noise) == "BitFlip(p01=0.1, p10=0.05)"
+    direct = CommChannel(LocatedLineWalk(num_agents=2), 6, noise=BitFlip(0.1, 0.05), message_space="multidiscrete")
+    rng = np.random.default_rng(4)
+    for env in (noisy, direct):
+        env.reset(seed=9)
+    for _ in range(40):
+        actions = comm_actions(random_messages(noisy, rng))
+        first, second = noisy.step(actions)[0], direct.step(actions)[0]
+        for agent in first:
+            np.testing.assert_array_equal(first[agent]["messages"], second[agent]["messages"])
+    with pytest.raises(TypeError, match="wraps a noise-free CommChannel, got LineWalk"):
+        NoisyChannel(LineWalk(), BitFlip(0.1))
+    with pytest.raises(TypeError, match=r"got a CommChannel with noise BitFlip\(p01=0\.1, p10=0\.1\)"):
+        NoisyChannel(NoisyChannel(comm, BitFlip(0.1)), BitFlip(0.1))
+    with pytest.raises(TypeError, match="got None"):
+        NoisyChannel(comm, None)
+
+
+def test_multidiscrete_message_spaces_carry_the_same_int8_bits():
+    env = CommChannel(LineWalk(num_agents=3), 4, message_space="multidiscrete")
+    action_space, observation_space = env.action_space("walker_0"), env.observation_space("walker_0")
+    assert action_space["message"] == spaces.MultiDiscrete([2] * 4, dtype=np.int8)
+    assert observation_space["messages"] == spaces.MultiDiscrete([2] * 8, dtype=np.int8)
+    observations, _ = env.reset(seed=0)
+    assert observation_space.contains(observations["walker_2"])
+    action_space.seed(0)
+    actions = {agent: action_space.sample() for agent in env.agents}
+    observations, *_ = env.step(actions)
+    assert observation_space.contains(observations["walker_2"])
+    expected = np.concatenate([actions["walker_0"]["message"], actions["walker_1"]["message"]])
+    np.testing.assert_array_equal(observations["walker_2"]["messages"], expected)
+    run_api_checks(CommChannel(LocatedLineWalk(), 8, noise=BitFlip(0.1), message_space="multidiscrete"))
+
+
+def test_wrappers_read_no_other_wrappers_private_members():
+    """No wrapper module reaches into another object's underscore attributes (``self._x`` is its own)."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "wrappers"
+    attribute = re.compile(r"(?<![\w.])((?:[A-Za-z_]\w*\.)+)_(?!_)\w+")
+    own = ("self.", "wrappers.", "np.")  # a wrapper's own state, the package's own modules, numpy's namespace
+    offenders = [f"{path.name}: {match.group(0)}" for path in sorted(root.glob("*.py"))
+                 for match in attribute.finditer(path.read_text()) if match.group(1) not in own]
+    assert offenders == []
 
 
 def test_noisy_channel_seed_checks_and_step_before_reset():
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=2), 4), BitFlip(0.1))
+    env = CommChannel(LineWalk(num_agents=2), 4, noise=BitFlip(0.1))
     with pytest.raises(RuntimeError, match="before reset"):
         env.step({})
     with pytest.raises(ValueError, match="got -1"):
@@ -307,7 +356,7 @@ def test_noisy_channel_seed_checks_and_step_before_reset():
 
 def noisy_run(seed, noise, steps=60, num_agents=3, first_seed=None):
     """Messages received over `steps` steps with fixed sent messages; the episode restarts whenever it ends."""
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=num_agents, terminate_on_goal=False), 16), noise)
+    env = CommChannel(LineWalk(num_agents=num_agents, terminate_on_goal=False), 16, noise=noise)
     rng = np.random.default_rng(99)
     env.reset(seed=seed if first_seed is None else first_seed)
     received = []
@@ -331,7 +380,7 @@ def test_unseeded_first_reset_uses_fresh_entropy():
 
 
 def test_reseeding_restarts_the_channel_stream():
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=2, terminate_on_goal=False), 32), GilbertElliott(0.3, 0.3))
+    env = CommChannel(LineWalk(num_agents=2, terminate_on_goal=False), 32, noise=GilbertElliott(0.3, 0.3))
     zeros = comm_actions({agent: np.zeros(32, np.int8) for agent in env.possible_agents})
 
     def episode_start(seed):
@@ -344,7 +393,7 @@ def test_reseeding_restarts_the_channel_stream():
 
 
 def test_noisy_observations_zero_after_reset_and_counts_in_infos():
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=3), 4), BitFlip(1.0), count_corrupted=True)
+    env = CommChannel(LineWalk(num_agents=3), 4, noise=BitFlip(1.0), count_corrupted=True)
     observations, infos = env.reset(options={"positions": [3, 0, 8], "goals": [4, 5, 6]})
     assert all(not observations[agent]["messages"].any() for agent in env.possible_agents)
     assert all(infos[agent]["corrupted_bits"] == 0 for agent in env.possible_agents)
@@ -364,14 +413,14 @@ def test_noisy_observations_zero_after_reset_and_counts_in_infos():
 
 
 def test_noisy_channel_leaves_infos_alone_unless_counting():
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=2), 4), BitFlip(1.0))
+    env = CommChannel(LineWalk(num_agents=2), 4, noise=BitFlip(1.0))
     _, infos = env.reset(seed=0)
     assert infos == {"walker_0": {}, "walker_1": {}}
     _, _, _, _, infos = env.step(comm_actions({a: np.zeros(4, np.int8) for a in env.agents}))
     assert infos == {"walker_0": {"steps": 1}, "walker_1": {"steps": 1}}
     assert env.last_corrupted_bits.tolist() == [4, 4]
     with pytest.raises(TypeError, match="count_corrupted"):
-        NoisyChannel(CommChannel(LineWalk(num_agents=2), 4), BitFlip(1.0), count_corrupted=1)
+        CommChannel(LineWalk(num_agents=2), 4, noise=BitFlip(1.0), count_corrupted=1)
 
 
 @pytest.mark.parametrize("dtype", [np.int8, np.uint8, np.int16, np.int64, bool])
@@ -385,7 +434,7 @@ def test_every_message_dtype_delivers_the_same_bits(dtype):
 
 
 def test_corrupted_bits_count_rows_longer_than_255_bits():
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=3), 200), BitFlip(1.0), count_corrupted=True)
+    env = CommChannel(LineWalk(num_agents=3), 200, noise=BitFlip(1.0), count_corrupted=True)
     env.reset(seed=0)
     _, _, _, _, infos = env.step(comm_actions({a: np.zeros(200, np.int8) for a in env.agents}))
     assert [infos[a]["corrupted_bits"] for a in env.possible_agents] == [400, 400, 400]
@@ -393,7 +442,7 @@ def test_corrupted_bits_count_rows_longer_than_255_bits():
 
 def test_noisy_channel_rates_end_to_end():
     steps, bits = 1500, 40
-    env = NoisyChannel(CommChannel(LineWalk(num_agents=2, terminate_on_goal=False), bits), BitFlip(0.1, 0.05))
+    env = CommChannel(LineWalk(num_agents=2, terminate_on_goal=False), bits, noise=BitFlip(0.1, 0.05))
     rng = np.random.default_rng(0)
     sent_zero = flipped_zero = sent_one = flipped_one = corrupted = 0
     env.reset(seed=0)
@@ -414,7 +463,7 @@ def test_noisy_channel_rates_end_to_end():
 
 
 def test_distance_noise_uses_the_base_env_positions():
-    env = NoisyChannel(CommChannel(LocatedLineWalk(num_agents=3), 5), DistanceBitFlip(0.0, 1.0, radius=2))
+    env = CommChannel(LocatedLineWalk(num_agents=3), 5, noise=DistanceBitFlip(0.0, 1.0, radius=2))
     env.reset(options={"positions": [0, 2, 8], "goals": [7, 7, 7]})
     observations, *_ = env.step(comm_actions({agent: np.zeros(5, np.int8) for agent in env.agents}))
     assert observations["walker_0"]["messages"].tolist() == [0] * 5 + [1] * 5

@@ -11,7 +11,7 @@ from pettingzoo.test import api_test as _aec_api_check
 from pettingzoo.test import parallel_api_test as _parallel_api_check
 from pettingzoo.utils import parallel_to_aec
 
-from wrappers.comm import CommChannel, NoisyChannel
+from wrappers.comm import CommChannel
 from wrappers.flatten import FlattenComm
 from wrappers.noise import BitFlip
 
@@ -76,8 +76,8 @@ def flat_action(first, bits):
 @pytest.mark.parametrize("noisy", [False, True])
 def test_pettingzoo_parallel_and_aec_api(observation, dict_obs, noisy):
     def build():
-        comm = CommChannel(Counter(dict_obs=dict_obs), message_bits=5)
-        return FlattenComm(NoisyChannel(comm, BitFlip(0.1)) if noisy else comm, observation=observation)
+        comm = CommChannel(Counter(dict_obs=dict_obs), message_bits=5, noise=BitFlip(0.1) if noisy else None)
+        return FlattenComm(comm, observation=observation)
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -142,8 +142,8 @@ def test_dict_mode_is_single_level():
     [
         (np.array([1, 0, 1]), ValueError, r"shape \(4,\), got shape \(3,\)"),
         (np.array([1.0, 0.0, 1.0, 0.0]), TypeError, "float64"),
-        (np.array([0, 0, 1, 0]), ValueError, r"in \[1, 5\), got np.int64\(0\)"),
-        (np.array([5, 0, 1, 0]), ValueError, r"got np.int64\(5\)"),
+        (np.array([0, 0, 1, 0]), ValueError, r"in \[1, 5\), got 0"),
+        (np.array([5, 0, 1, 0]), ValueError, r"got 5$"),
         (np.array([2, 0, 3, 0]), ValueError, r"only 0 and 1, got values \[3\]"),
     ],
     ids=["shape", "float", "below", "above", "bit"],
@@ -164,3 +164,16 @@ def test_bad_constructions_are_refused():
         FlattenComm(Counter())
     with pytest.raises(TypeError, match=r"Discrete original action space, got Box\(-1.0, 1.0"):
         FlattenComm(CommChannel(Counter(box_actions=True)))
+
+
+def test_multidiscrete_message_spaces_flatten_alike():
+    binary = FlattenComm(CommChannel(Counter(), message_bits=3))
+    discrete = FlattenComm(CommChannel(Counter(), message_bits=3, message_space="multidiscrete"))
+    assert discrete.action_space("agent_0") == binary.action_space("agent_0")
+    assert discrete.observation_space("agent_0") == binary.observation_space("agent_0")
+    for env in (binary, discrete):
+        env.reset(seed=0)
+    actions = {"agent_0": flat_action(4, [1, 0, 1]), "agent_1": flat_action(2, [0, 1, 1])}
+    expected, got = binary.step(actions)[0], discrete.step(actions)[0]
+    for agent, observation in expected.items():
+        np.testing.assert_array_equal(got[agent], observation)

@@ -6,10 +6,11 @@ import numpy as np
 import pettingzoo
 import pettingzoo.test as pzt
 import pytest
+from gymnasium import spaces
 
 import commgrid
 from commgrid import COMM_ENV_IDS, GridVectorEnv, HiddenGoal
-from wrappers import BitFlip, CommChannel, GilbertElliott, MessageDrop, NoisyChannel, VectorCommChannel
+from wrappers import BitFlip, CommChannel, GilbertElliott, MessageDrop, VectorCommChannel
 
 
 @pytest.mark.parametrize("env_id", COMM_ENV_IDS)
@@ -53,9 +54,7 @@ def test_both_faces_deliver_the_same_bits(noise_factory):
     """1200 steps: for the memoryless models, over three blocks of drawn-ahead masks (341 steps of 24 bits each)."""
     bits, seed = 12, 21
     kwargs = {"size": 5, "max_cycles": 20}
-    env = CommChannel(HiddenGoal(**kwargs), message_bits=bits)
-    if noise_factory() is not None:
-        env = NoisyChannel(env, noise_factory())
+    env = CommChannel(HiddenGoal(**kwargs), message_bits=bits, noise=noise_factory())
     venv = VectorCommChannel(GridVectorEnv(HiddenGoal, 1, **kwargs), bits, noise=noise_factory())
     obs, _ = env.reset(seed=seed)
     vobs, _ = venv.reset(seed=seed)
@@ -127,8 +126,35 @@ def test_batched_bad_input():
         venv.step(np.zeros((2, 2), dtype=np.int64), np.zeros((2, 2, 4)))
     with pytest.raises(ValueError, match="message_bits"):
         VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 0)
+    with pytest.raises(TypeError, match=r"message_bits must be an int, got 4\.0"):
+        VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4.0)
     with pytest.raises(TypeError, match="noise"):
         VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4, noise=0.1)
+    with pytest.raises(ValueError, match="distance_metric"):
+        VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4, distance_metric="euclid")
+    with pytest.raises(ValueError, match="message_space"):
+        VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4, message_space="bits")
+    for seed, error in ((-1, ValueError), (1.5, TypeError), (True, TypeError), (2**64, ValueError)):
+        with pytest.raises(error, match="seed"):
+            venv.reset(seed=seed)
+
+
+@pytest.mark.parametrize("not_an_env", [HiddenGoal(), "commgrid/HiddenGoal-v0", None, GridVectorEnv],
+                         ids=["parallel-env", "str", "none", "class"])
+def test_vector_comm_channel_refuses_what_is_not_a_batched_env(not_an_env):
+    with pytest.raises(TypeError, match=f"venv must be a batched env.*got {type(not_an_env).__name__}"):
+        VectorCommChannel(not_an_env)
+
+
+def test_batched_message_spaces_follow_the_option():
+    binary = VectorCommChannel(GridVectorEnv(HiddenGoal, 2, num_agents=3), 4)
+    assert binary.single_message_space == spaces.MultiBinary(4)
+    assert binary.single_messages_space == spaces.MultiBinary(8)
+    discrete = VectorCommChannel(GridVectorEnv(HiddenGoal, 2, num_agents=3), 4, message_space="multidiscrete")
+    assert discrete.single_message_space == spaces.MultiDiscrete([2] * 4, dtype=np.int8)
+    obs, _ = discrete.reset(seed=0)
+    obs, *_ = discrete.step(np.zeros((2, 3), dtype=np.int64), np.ones((2, 3, 4), dtype=np.int8))
+    assert all(discrete.single_messages_space.contains(row) for row in obs["messages"].reshape(-1, 8))
 
 
 @pytest.mark.parametrize("env_id", ["commgrid/HiddenGoalNoisyComm-v0", "commgrid/CoordinatedSearchNoisyComm-v0"])

@@ -15,7 +15,9 @@ from collections.abc import Iterable
 
 import numpy as np
 
-__all__ = ["MAX_SEED", "check_choice", "check_int", "check_real", "check_seed", "positive_int", "probability"]
+__all__ = [
+    "MAX_SEED", "check_bool", "check_choice", "check_int", "check_real", "check_seed", "positive_int", "probability",
+]
 
 MAX_SEED = 2**64 - 1
 
@@ -135,6 +137,21 @@ def check_seed(name: str, value: object) -> int | None:
     if isinstance(value, np.ndarray):
         raise TypeError(f"{name} must be None or an int, got the array {value!r}")
     return check_int(name, value, minimum=0, maximum=MAX_SEED)
+
+
+def check_bool(name: str, value: object) -> bool:
+    """``value``, if it is a bool (numpy bools included, returned as a Python bool).
+
+    Raises:
+        TypeError: for anything else (ints 0 and 1 included).
+
+    Example:
+        >>> check_bool("count_corrupted", True)
+        True
+    """
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be a bool, got {value!r} of type {type(value).__name__}")
+    return bool(value)
 
 
 def check_choice(name: str, value: object, choices: Iterable[str]) -> str:

@@ -1,10 +1,15 @@
-"""PettingZoo faces of the message channel: :class:`CommChannel` (noise-free) and :class:`NoisyChannel` over it.
+"""The PettingZoo face of the message channel: :class:`CommChannel`, noise-free or through a noise model.
 
-Both work on any ``ParallelEnv`` whose agents share one observation space and one action space. Timing: what agent
+``CommChannel(env, message_bits, noise=None, ...)`` takes the same channel arguments as the batched face
+:class:`wrappers.VectorCommChannel`. :class:`NoisyChannel` is a thin alias kept for older code:
+``NoisyChannel(CommChannel(env, bits), noise)`` builds ``CommChannel(env, bits, noise=noise)``.
+
+It works on any ``ParallelEnv`` whose agents share one observation space and one action space. Timing: what agent
 ``i`` sends at step ``t`` is in the observations that step ``t`` returns, so receivers act on it at ``t+1``; after
 ``reset`` every received message is zeros. A sender that did not act in a step (it has left ``env.agents``) fills
 its slots with zeros. Routing and noise go through :mod:`wrappers.routing` (:func:`~wrappers.routing.stack_on_links`,
-:func:`~wrappers.routing.corrupt_links`), the functions the batched face's :func:`~wrappers.routing.deliver` uses too.
+:func:`~wrappers.routing.corrupt_links`), the functions the batched face's :func:`~wrappers.routing.deliver` uses too,
+and the noise generator is derived from the reset seed by :func:`~wrappers.routing.channel_generator`, as there.
 
 Distance protocol: a noise model with ``requires_distance`` (e.g. :class:`wrappers.noise.DistanceBitFlip`) needs the
 base env (``env.unwrapped``) to provide ``agent_positions() -> Mapping[agent, (row, col)]`` giving, after each step,
@@ -33,7 +38,7 @@ Example (the other examples in this module refer to ``env`` and ``Pair`` from he
     >>> obs["agent_1"]["messages"], obs["agent_0"]["messages"]
     (array([1, 0, 1], dtype=int8), array([0, 0, 1], dtype=int8))
     >>> from wrappers.noise import BitFlip
-    >>> noisy = NoisyChannel(CommChannel(Pair(), message_bits=3), BitFlip(1.0))
+    >>> noisy = CommChannel(Pair(), message_bits=3, noise=BitFlip(1.0))
     >>> _ = noisy.reset(seed=0)
     >>> obs, _, _, _, infos = noisy.step({a: {"action": 0, "message": [1, 0, 1]} for a in noisy.agents})
     >>> obs["agent_0"]["messages"], noisy.last_corrupted_bits
@@ -43,8 +48,7 @@ Example (the other examples in this module refer to ``env`` and ``Pair`` from he
 from __future__ import annotations
 
 import functools
-import numbers
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -52,15 +56,58 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
-from wrappers._checks import positive_int
+from wrappers._checks import check_bool, check_choice, check_seed, positive_int
 from wrappers.noise import ChannelNoise, DrawnAhead
-from wrappers.routing import DISTANCE_METRICS, corrupt_links, link_distance, route, stack_on_links, unroute
+from wrappers.routing import (
+    channel_generator,
+    check_distance_metric,
+    corrupt_links,
+    link_distance,
+    route,
+    stack_on_links,
+    unroute,
+)
+
+__all__ = ["ACTION_KEYS", "MESSAGE_SPACES", "CommChannel", "NoisyChannel", "bit_space", "check_noise"]
 
 ACTION_KEYS = ("action", "message")
+MESSAGE_SPACES = ("multibinary", "multidiscrete")
 _ACTION_KEY_SET = frozenset(ACTION_KEYS)
 _ZERO_ONE_BYTES = b"\x00\x01"
-NOISE_SEED_STREAM = 0x636F6D6D  # mixed with the reset seed so the channel's draws differ from the env's
 STRIP_BACKGROUND = 128
+
+
+def bit_space(kind: str, bits: int) -> spaces.Space:
+    """The space of ``bits`` message bits: ``MultiBinary(bits)`` or ``MultiDiscrete([2] * bits)`` (int8).
+
+    Both faces build their message spaces here, so ``message_space="multidiscrete"`` means the same on each. The
+    values are the same int8 0/1 arrays either way; MultiDiscrete suits libraries without MultiBinary support.
+
+    Args:
+        kind: one of :data:`MESSAGE_SPACES`.
+        bits: the number of bits (at least 1).
+
+    Raises:
+        TypeError, ValueError: for an unknown ``kind`` or a bad ``bits``.
+
+    Example:
+        >>> bit_space("multidiscrete", 3)
+        MultiDiscrete([2 2 2])
+    """
+    check_choice("message_space", kind, MESSAGE_SPACES)
+    bits = positive_int("bits", bits)
+    if kind == "multibinary":
+        return spaces.MultiBinary(bits)
+    return spaces.MultiDiscrete(np.full(bits, 2, dtype=np.int8), dtype=np.int8)
+
+
+def check_noise(noise: object) -> ChannelNoise | None:
+    """``noise`` if it is None or a :class:`wrappers.noise.ChannelNoise` (else TypeError naming ``noise``)."""
+    if noise is not None and not isinstance(noise, ChannelNoise):
+        raise TypeError(
+            f"noise must be a wrappers.noise.ChannelNoise model or None, got {noise!r} of type {type(noise).__name__}"
+        )
+    return noise
 
 
 @functools.lru_cache(maxsize=16)
@@ -113,21 +160,39 @@ class _ChannelWrapper(BaseParallelWrapper):
 
 
 class CommChannel(_ChannelWrapper):
-    """Give every agent a bit-string message action and deliver the other agents' messages in its observation.
+    """Give every agent a bit-string message action and deliver the other agents' messages, through ``noise`` if given.
 
     Action space of every agent: ``Dict(action=<original>, message=MultiBinary(message_bits))``. Observation space:
     ``Dict(observation=<original>, messages=MultiBinary((K-1)*message_bits))``, one flat int8 0/1 vector,
     sender-major: the senders are ``possible_agents`` in order with the receiver skipped, ``message_bits`` each.
-    The spaces are built once; every agent gets the same objects.
+    With ``message_space="multidiscrete"`` both message spaces are ``MultiDiscrete([2] * n)`` (int8) instead. The
+    spaces are built once; every agent gets the same objects.
+
+    Noise: each sender->receiver link is corrupted independently, from the channel's own ``np.random.Generator``,
+    seeded at ``reset(seed)`` from ``seed`` mixed with a fixed stream id (:func:`wrappers.routing.channel_generator`,
+    as the batched face does), or from fresh OS entropy at a first ``reset(seed=None)``; a later ``reset(seed=None)``
+    continues the stream. Every reset also resets the noise model's per-link state. Messages after reset stay zeros;
+    links from agents that did not act stay zeros. :attr:`last_corrupted_bits` counts, per receiver, the received bits
+    of the last step that differ from the sent ones; with ``count_corrupted=True`` every observing agent's info also
+    carries its count as ``"corrupted_bits"`` (0 after reset). Counting costs a few percent of a step.
 
     Args:
         env: a PettingZoo ``ParallelEnv`` with at least two possible agents sharing one observation space and one
             action space.
         message_bits: bits per message per agent per step (the paper uses 40).
+        noise: the channel model, e.g. ``BitFlip(0.1, 0.05)`` or ``MessageDrop(0.1) | BitFlip(0.02)``, or None for a
+            noise-free channel.
+        distance_metric: ``"manhattan"`` or ``"chebyshev"``, for noise models that depend on distance (which need
+            ``env.unwrapped.agent_positions()``, see the module docstring).
+        count_corrupted: whether infos carry ``"corrupted_bits"``.
+        message_space: ``"multibinary"`` (default) or ``"multidiscrete"``, the type of both message spaces.
 
     Raises:
-        TypeError: if ``env`` is not a ParallelEnv or ``message_bits`` is not an int.
-        ValueError: if ``message_bits < 1``, the env has fewer than two agents, or agents' spaces differ.
+        TypeError: if ``env`` is not a ParallelEnv, ``message_bits`` not an int, ``noise`` not a ChannelNoise or None,
+            ``count_corrupted`` not a bool.
+        ValueError: if ``message_bits < 1``, the env has fewer than two agents, agents' spaces differ, for an unknown
+            ``distance_metric`` or ``message_space``, or distance-dependent noise over an env without
+            ``agent_positions()``.
 
     Example:
         See the module example for ``Pair``:
@@ -137,39 +202,51 @@ class CommChannel(_ChannelWrapper):
         MultiBinary(4)
     """
 
-    def __init__(self, env: ParallelEnv, message_bits: int = 40):
+    def __init__(
+        self,
+        env: ParallelEnv,
+        message_bits: int = 40,
+        noise: ChannelNoise | None = None,
+        distance_metric: str = "manhattan",
+        count_corrupted: bool = False,
+        message_space: str = "multibinary",
+    ):
         if not isinstance(env, ParallelEnv):
             raise TypeError(f"env must be a pettingzoo ParallelEnv, got {type(env).__name__}")
         message_bits = positive_int("message_bits", message_bits)
-        super().__init__(env)
+        self.noise = check_noise(noise)
+        self.distance_metric = check_distance_metric(distance_metric)
+        self.count_corrupted = check_bool("count_corrupted", count_corrupted)
+        self.message_space = check_choice("message_space", message_space, MESSAGE_SPACES)
         agents = list(env.possible_agents)
         if len(agents) < 2:
             raise ValueError(f"a channel needs at least two possible agents, got {agents!r}")
-        observation_space = env.observation_space(agents[0])
-        action_space = env.action_space(agents[0])
-        for agent in agents[1:]:
-            for kind, reference, space in (
-                ("observation", observation_space, env.observation_space(agent)),
-                ("action", action_space, env.action_space(agent)),
-            ):
-                if space != reference:
-                    raise ValueError(
-                        f"CommChannel needs agents that share spaces: the {kind} space of {agent!r} is {space}, "
-                        f"but that of {agents[0]!r} is {reference}"
-                    )
+        observation_space, action_space = _shared_spaces(env, agents)
+        positions = getattr(env.unwrapped, "agent_positions", None)
+        if noise is not None and noise.requires_distance and not callable(positions):
+            raise ValueError(
+                f"{noise!r} depends on distance, but the base env {type(env.unwrapped).__name__} has no "
+                "agent_positions() method returning {agent: (row, col)}"
+            )
+        super().__init__(env)
         self.message_bits = message_bits
+        self._noise = None if noise is None else DrawnAhead(noise)
+        self._rng: np.random.Generator | None = None
         self._agent_index = {agent: index for index, agent in enumerate(agents)}
-        shared_action_space = spaces.Dict(action=action_space, message=spaces.MultiBinary(self.message_bits))
+        shared_action_space = spaces.Dict(action=action_space, message=bit_space(self.message_space, message_bits))
         shared_observation_space = spaces.Dict(
-            observation=observation_space, messages=spaces.MultiBinary((len(agents) - 1) * self.message_bits)
+            observation=observation_space,
+            messages=bit_space(self.message_space, (len(agents) - 1) * message_bits),
         )
         self.action_spaces = dict.fromkeys(agents, shared_action_space)
         self.observation_spaces = dict.fromkeys(agents, shared_observation_space)
         self._agents = agents
-        self._link_bits_shape = (len(agents), len(agents) - 1, self.message_bits)
-        self._row_shape = (len(agents), (len(agents) - 1) * self.message_bits)
-        self._stacked_shape = (len(agents) * (len(agents) - 1), self.message_bits)
+        self._link_shape = (len(agents), len(agents) - 1)
+        self._link_bits_shape = (*self._link_shape, message_bits)
+        self._row_shape = (len(agents), (len(agents) - 1) * message_bits)
+        self._stacked_shape = (len(agents) * (len(agents) - 1), message_bits)
         self._links = np.zeros(self._link_bits_shape, dtype=bool)  # noise-free, of the last step
+        self._received = self._links  # what was delivered in the last step (the same array when noise-free)
         self._senders = np.zeros(len(agents), dtype=bool)
         self._all_senders = np.ones(len(agents), dtype=bool)
         self._all_senders.setflags(write=False)
@@ -217,26 +294,43 @@ class CommChannel(_ChannelWrapper):
         """bool ``(K,)`` copy: which agents acted (and so sent a message) in the last step."""
         return self._senders.copy()
 
+    @property
+    def last_corrupted_bits(self) -> np.ndarray:
+        """int ``(K,)``: per receiver, in ``possible_agents`` order, the bits of the last step's received messages
+        that differ from the sent ones (zeros after reset, and always for a noise-free channel)."""
+        return np.count_nonzero(self._received ^ self._links, axis=(1, 2))
+
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        """Reset the inner env; every received message is zeros.
+        """Reset the inner env and, with noise, (re)seed the channel's generator and reset the noise model.
 
         Args:
-            seed: passed to the inner env.
+            seed: None or an int in [0, 2**64 - 1], seeding both the inner env and the channel; checked before
+                anything changes.
             options: passed to the inner env.
 
         Returns:
-            ``(observations, infos)``; each observation is ``{"observation": ..., "messages": zeros}``.
+            ``(observations, infos)``; each observation is ``{"observation": ..., "messages": zeros}`` (and
+            ``infos[agent]["corrupted_bits"] == 0`` when counting).
+
+        Raises:
+            TypeError, ValueError: for a bad ``seed``.
 
         Example:
             >>> obs, infos = env.reset(seed=0)  # doctest: +SKIP
         """
+        seed = check_seed("seed", seed)
         observations, infos = self.env.reset(seed=seed, options=options)
-        self._links = np.zeros(self._link_bits_shape, dtype=bool)
+        if self._noise is not None:
+            self._rng = channel_generator(seed, self._rng)
+            self._noise.reset(self._rng, self._link_shape)
+        self._links = self._received = np.zeros(self._link_bits_shape, dtype=bool)
         self._senders = np.zeros(self._senders.shape, dtype=bool)
-        return self._with_messages(observations, np.zeros(self._link_bits_shape, dtype=bool)), infos
+        if self.count_corrupted:
+            infos = self._with_counts(infos, observations)
+        return self._with_messages(observations, self._links), infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
-        """Step the inner env with the ``"action"`` parts and deliver the ``"message"`` parts.
+        """Step the inner env with the ``"action"`` parts and deliver the ``"message"`` parts (through the noise).
 
         Args:
             actions: ``{agent: {"action": <original action>, "message": 0/1 int or bool array (bits,)}}`` for
@@ -244,35 +338,22 @@ class CommChannel(_ChannelWrapper):
 
         Returns:
             ``(observations, rewards, terminations, truncations, infos)`` of the inner env, each observation carrying
-            the messages sent in this very step.
+            the messages sent in this very step (infos carry ``"corrupted_bits"`` when counting).
 
         Raises:
             TypeError: if ``actions`` or an agent's action is not a mapping, or a message is not an int/bool array.
             ValueError: for an agent not in ``env.agents``, missing or extra keys, a message of the wrong shape or
-                with values other than 0 and 1.
+                with values other than 0 and 1, or distance-dependent noise lacking a position it needs.
+            RuntimeError: if a noisy channel is stepped before :meth:`reset`.
 
         Example:
             >>> actions = {a: {"action": 0, "message": np.ones(40, np.int8)} for a in env.agents}  # doctest: +SKIP
             >>> obs, rewards, terminations, truncations, infos = env.step(actions)  # doctest: +SKIP
         """
-        return self._step(actions, self._transmit)
-
-    def _transmit(self, links: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
-        return links
-
-    def _step(
-        self,
-        actions: Mapping[Any, Mapping[str, Any]],
-        transmit: Callable[[np.ndarray, np.ndarray | None, Mapping[Any, Any]], np.ndarray],
-    ) -> tuple[dict, dict, dict, dict, dict]:
-        """Step the inner env with the action parts and carry the messages with ``transmit``.
-
-        ``transmit(links, senders, observations)`` gets the noise-free bool ``(K, K-1, bits)`` links (zeros from
-        agents that did not send), the bool ``(K,)`` senders (None when every agent sent) and the inner observations
-        after the step, and returns the received ``(K, K-1, bits)`` links.
-        """
         if not isinstance(actions, dict) and not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        if self._noise is not None and self._rng is None:
+            raise RuntimeError("CommChannel.step called before reset() on a noisy channel")
         live_agents = self.env.agents
         parts = self._split_every_action(actions, live_agents)
         if parts is None:  # not one valid action per agent in order: check one by one, which also names the error
@@ -280,8 +361,14 @@ class CommChannel(_ChannelWrapper):
         inner_actions, links, senders = parts
         observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
         self._links, self._senders = links, self._all_senders if senders is None else senders
-        received = transmit(links, senders, observations)
-        return self._with_messages(observations, received), rewards, terminations, truncations, infos
+        if self._noise is None:
+            self._received = links
+        else:
+            distance = self._link_distances(observations, senders) if self.noise.requires_distance else None
+            self._received = corrupt_links(links, self._noise, self._rng, distance, senders)
+        if self.count_corrupted:
+            infos = self._with_counts(infos, observations)
+        return self._with_messages(observations, self._received), rewards, terminations, truncations, infos
 
     def _split_every_action(
         self, actions: Mapping[Any, Any], live_agents: list
@@ -349,12 +436,33 @@ class CommChannel(_ChannelWrapper):
             )
         return action["action"], message
 
+    def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray | None) -> np.ndarray:
+        positions = self.env.unwrapped.agent_positions()
+        needed = set(observations) | {
+            agent for agent, index in self._agent_index.items() if senders is None or senders[index]
+        }
+        missing = sorted(map(str, needed - set(positions)))
+        if missing:
+            raise ValueError(f"agent_positions() must give the position of {missing}, got {dict(positions)!r}")
+        grid = np.zeros((len(self._agent_index), 2), dtype=np.int64)
+        for agent, position in positions.items():
+            grid[self._agent_index[agent]] = position
+        return link_distance(grid, self.distance_metric)
+
     def _with_messages(self, observations: Mapping[Any, Any], received: np.ndarray) -> dict:
         rows = received.reshape(self._row_shape).view(np.int8)
         index = self._agent_index
         return {
             agent: {"observation": observation, "messages": rows[index[agent]]}
             for agent, observation in observations.items()
+        }
+
+    def _with_counts(self, infos: Mapping[Any, Any], observations: Mapping[Any, Any]) -> dict:
+        """The infos, with the last step's corrupted-bit count added for every agent that observes."""
+        corrupted, index = self.last_corrupted_bits.tolist(), self._agent_index
+        return {
+            agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
+            for agent, info in infos.items()
         }
 
     def render(self) -> np.ndarray | str | list[Any] | None:
@@ -379,28 +487,35 @@ class CommChannel(_ChannelWrapper):
         return frame
 
 
-class NoisyChannel(_ChannelWrapper):
-    """Corrupt the messages a :class:`CommChannel` delivers, every sender->receiver link independently.
+def _shared_spaces(env: ParallelEnv, agents: list) -> tuple[spaces.Space, spaces.Space]:
+    """The one observation space and one action space every agent of ``env`` has (ValueError naming a difference)."""
+    observation_space = env.observation_space(agents[0])
+    action_space = env.action_space(agents[0])
+    for agent in agents[1:]:
+        for kind, reference, space in (
+            ("observation", observation_space, env.observation_space(agent)),
+            ("action", action_space, env.action_space(agent)),
+        ):
+            if space != reference:
+                raise ValueError(
+                    f"CommChannel needs agents that share spaces: the {kind} space of {agent!r} is {space}, "
+                    f"but that of {agents[0]!r} is {reference}"
+                )
+    return observation_space, action_space
 
-    The channel draws from its own ``np.random.Generator``, seeded at ``reset(seed)`` from ``seed`` mixed with a fixed
-    stream id (so its draws are independent of the env's), or from fresh OS entropy at a first ``reset(seed=None)``;
-    a later ``reset(seed=None)`` continues the stream. Every reset also resets the noise model's per-link state.
-    Messages after reset stay zeros (nothing was sent); links from agents that did not act stay zeros.
-    :attr:`last_corrupted_bits` counts, per receiver, the received bits of the last step that differ from the sent
-    ones; with ``count_corrupted=True`` every observing agent's info also carries its count as ``"corrupted_bits"``
-    (0 after reset). Counting costs a few percent of a step, so it is off by default.
+
+class NoisyChannel(CommChannel):
+    """Alias kept for older code: ``NoisyChannel(comm, noise, ...)`` is ``CommChannel(comm.env, comm.message_bits,
+    noise=noise, ..., message_space=comm.message_space)``, a :class:`CommChannel` with noise (prefer that spelling).
 
     Args:
-        env: a :class:`CommChannel`.
-        noise: the channel model, e.g. ``BitFlip(0.1, 0.05)`` or ``MessageDrop(0.1) | BitFlip(0.02)``.
-        distance_metric: ``"manhattan"`` or ``"chebyshev"``, for noise models that depend on distance (which need
-            ``env.unwrapped.agent_positions()``, see the module docstring).
-        count_corrupted: whether infos carry ``"corrupted_bits"``.
+        env: a noise-free :class:`CommChannel`; its inner env, bits and message space are taken over.
+        noise: the channel model.
+        distance_metric: as for :class:`CommChannel`.
+        count_corrupted: as for :class:`CommChannel`.
 
     Raises:
-        TypeError: if ``env`` is not a CommChannel, ``noise`` not a ChannelNoise or ``count_corrupted`` not a bool.
-        ValueError: for an unknown ``distance_metric``, or distance-dependent noise over an env without
-            ``agent_positions()``.
+        TypeError: if ``env`` is not a noise-free CommChannel or ``noise`` not a ChannelNoise.
 
     Example:
         See the module example for ``Pair``:
@@ -414,114 +529,12 @@ class NoisyChannel(_ChannelWrapper):
     def __init__(
         self, env: CommChannel, noise: ChannelNoise, distance_metric: str = "manhattan", count_corrupted: bool = False
     ):
-        if not isinstance(env, CommChannel):
+        if not isinstance(env, CommChannel) or env.noise is not None:
+            kind = f"a CommChannel with noise {env.noise!r}" if isinstance(env, CommChannel) else type(env).__name__
             raise TypeError(
-                f"NoisyChannel wraps a CommChannel, got {type(env).__name__}; combine noise models with Compose or |"
+                f"NoisyChannel wraps a noise-free CommChannel, got {kind}; combine noise models with Compose or |"
             )
-        if not isinstance(noise, ChannelNoise):
-            raise TypeError(f"noise must be a ChannelNoise model, got {noise!r}")
-        if distance_metric not in DISTANCE_METRICS:
-            raise ValueError(f"distance_metric must be one of {DISTANCE_METRICS}, got {distance_metric!r}")
-        if not isinstance(count_corrupted, bool):
-            raise TypeError(f"count_corrupted must be a bool, got {count_corrupted!r}")
-        if noise.requires_distance and not callable(getattr(env.unwrapped, "agent_positions", None)):
-            raise ValueError(
-                f"{noise!r} depends on distance, but the base env {type(env.unwrapped).__name__} has no "
-                "agent_positions() method returning {agent: (row, col)}"
-            )
-        super().__init__(env)
-        self.noise = noise
-        self._noise = DrawnAhead(noise)
-        self.distance_metric = distance_metric
-        self.count_corrupted = count_corrupted
-        self._needs_distance = noise.requires_distance
-        self._agent_index = {agent: index for index, agent in enumerate(env.possible_agents)}
-        num_agents = len(self._agent_index)
-        self._link_shape = (num_agents, num_agents - 1)
-        self._received = np.zeros((num_agents, num_agents - 1, env.message_bits), dtype=bool)  # the last step's
-        self._rng: np.random.Generator | None = None
-
-    @property
-    def last_corrupted_bits(self) -> np.ndarray:
-        """int ``(K,)``: per receiver, in ``possible_agents`` order, the bits of the last step's received messages
-        that differ from the sent ones (zeros after reset)."""
-        return np.count_nonzero(self._received ^ self.env._links, axis=(1, 2))  # against the noise-free links
-
-    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        """Reset the env, (re)seed the channel's generator and reset the noise model.
-
-        Args:
-            seed: non-negative int seeding both the inner env and the channel, or None.
-            options: passed to the inner env.
-
-        Returns:
-            ``(observations, infos)`` with zero messages (and ``infos[agent]["corrupted_bits"] == 0`` when counting).
-
-        Raises:
-            TypeError, ValueError: if ``seed`` is not None or a non-negative int.
-
-        Example:
-            >>> obs, infos = env.reset(seed=3)  # doctest: +SKIP
-        """
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Integral)):
-            raise TypeError(f"seed must be a non-negative int or None, got {seed!r}")
-        if seed is not None and seed < 0:
-            raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
-        observations, infos = self.env.reset(seed=seed, options=options)
-        if seed is not None or self._rng is None:
-            seeds = np.random.SeedSequence() if seed is None else np.random.SeedSequence([int(seed), NOISE_SEED_STREAM])
-            self._rng = np.random.Generator(np.random.PCG64(seeds))
-        self._noise.reset(self._rng, self._link_shape)
-        self._received = np.zeros(self._received.shape, dtype=bool)
-        return observations, self._with_counts(infos, observations) if self.count_corrupted else infos
-
-    def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
-        """Step the CommChannel, its messages passing through the noisy channel (routed once, corrupted per link).
-
-        Args:
-            actions: as for :meth:`CommChannel.step`.
-
-        Returns:
-            ``(observations, rewards, terminations, truncations, infos)``; infos carry ``"corrupted_bits"`` when
-            counting.
-
-        Raises:
-            RuntimeError: if called before :meth:`reset`.
-            ValueError: if distance-dependent noise lacks a position it needs.
-
-        Example:
-            >>> obs, rewards, terms, truncs, infos = env.step(actions)  # doctest: +SKIP
-        """
-        if self._rng is None:
-            raise RuntimeError("NoisyChannel.step called before reset()")
-        outputs = self.env._step(actions, self._transmit)
-        if not self.count_corrupted:
-            return outputs
-        observations, rewards, terminations, truncations, infos = outputs
-        return observations, rewards, terminations, truncations, self._with_counts(infos, observations)
-
-    def _transmit(self, links: np.ndarray, senders: np.ndarray | None, observations: Mapping[Any, Any]) -> np.ndarray:
-        distance = self._link_distances(observations, senders) if self._needs_distance else None
-        self._received = corrupt_links(links, self._noise, self._rng, distance, senders)
-        return self._received
-
-    def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray | None) -> np.ndarray:
-        positions = self.env.unwrapped.agent_positions()
-        needed = set(observations) | {
-            agent for agent, index in self._agent_index.items() if senders is None or senders[index]
-        }
-        missing = sorted(map(str, needed - set(positions)))
-        if missing:
-            raise ValueError(f"agent_positions() must give the position of {missing}, got {dict(positions)!r}")
-        grid = np.zeros((len(self._agent_index), 2), dtype=np.int64)
-        for agent, position in positions.items():
-            grid[self._agent_index[agent]] = position
-        return link_distance(grid, self.distance_metric)
-
-    def _with_counts(self, infos: Mapping[Any, Any], observations: Mapping[Any, Any]) -> dict:
-        """The infos, with the last step's corrupted-bit count added for every agent that observes."""
-        corrupted, index = self.last_corrupted_bits.tolist(), self._agent_index
-        return {
-            agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
-            for agent, info in infos.items()
-        }
+        if noise is None:
+            raise TypeError("noise must be a wrappers.noise.ChannelNoise model, got None; use CommChannel")
+        super().__init__(env.env, env.message_bits, noise=noise, distance_metric=distance_metric,
+                         count_corrupted=count_corrupted, message_space=env.message_space)

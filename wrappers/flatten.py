@@ -38,7 +38,15 @@ from pettingzoo.utils import BaseParallelWrapper
 OBSERVATION_MODES = ("box", "dict")
 
 
-def _comm_spaces(env: ParallelEnv) -> tuple[spaces.Discrete, int, spaces.Space, spaces.MultiBinary]:
+def _is_bit_space(space: spaces.Space) -> bool:
+    """Whether ``space`` is a one-dimensional space of bits: ``MultiBinary(n)`` or ``MultiDiscrete([2] * n)``."""
+    if isinstance(space, spaces.MultiBinary):
+        return len(space.shape) == 1
+    return (isinstance(space, spaces.MultiDiscrete) and space.nvec.ndim == 1 and bool(np.all(space.nvec == 2))
+            and not np.any(space.start))
+
+
+def _comm_spaces(env: ParallelEnv) -> tuple[spaces.Discrete, int, spaces.Space, spaces.Space]:
     """The original action space, message bits, original observation space and messages space of a comm env."""
     agents = list(env.possible_agents)
     action_space, observation_space = env.action_space(agents[0]), env.observation_space(agents[0])
@@ -49,7 +57,7 @@ def _comm_spaces(env: ParallelEnv) -> tuple[spaces.Discrete, int, spaces.Space, 
         and set(observation_space.keys()) == {"observation", "messages"}
     ):
         raise TypeError(
-            "FlattenComm wraps a CommChannel (or a NoisyChannel over one): action space Dict(action, message), "
+            "FlattenComm wraps a CommChannel: action space Dict(action, message), "
             f"observation space Dict(observation, messages); got {action_space} and {observation_space}"
         )
     for agent in agents[1:]:
@@ -59,9 +67,11 @@ def _comm_spaces(env: ParallelEnv) -> tuple[spaces.Discrete, int, spaces.Space, 
         raise TypeError(f"FlattenComm needs a Discrete original action space, got {action_space['action']}")
     message_space, messages_space = action_space["message"], observation_space["messages"]
     for space in (message_space, messages_space):
-        if not isinstance(space, spaces.MultiBinary) or len(space.shape) != 1:
-            raise TypeError(f"FlattenComm needs one-dimensional MultiBinary message spaces, got {space}")
-    return action_space["action"], int(message_space.n), observation_space["observation"], messages_space
+        if not _is_bit_space(space):
+            raise TypeError(
+                f"FlattenComm needs one-dimensional MultiBinary or MultiDiscrete([2, ...]) message spaces, got {space}"
+            )
+    return action_space["action"], int(message_space.shape[0]), observation_space["observation"], messages_space
 
 
 class FlattenComm(BaseParallelWrapper):
@@ -75,8 +85,8 @@ class FlattenComm(BaseParallelWrapper):
     observation is itself a Dict, its keys lifted to the top level beside ``"messages"``.
 
     Args:
-        env: a :class:`wrappers.comm.CommChannel` (or a :class:`wrappers.comm.NoisyChannel` over one) whose original
-            action space is ``Discrete``.
+        env: a :class:`wrappers.comm.CommChannel` (noisy or not, either message space) whose original action space
+            is ``Discrete``.
         observation: ``"box"`` or ``"dict"``.
 
     Raises:
@@ -106,8 +116,8 @@ class FlattenComm(BaseParallelWrapper):
         if observation == "box":
             flat = spaces.flatten_space(original_observation)
             observation_space = spaces.Box(
-                low=np.concatenate([flat.low, np.zeros(messages_space.n)]).astype(np.float32),
-                high=np.concatenate([flat.high, np.ones(messages_space.n)]).astype(np.float32),
+                low=np.concatenate([flat.low, np.zeros(messages_space.shape[0])]).astype(np.float32),
+                high=np.concatenate([flat.high, np.ones(messages_space.shape[0])]).astype(np.float32),
                 dtype=np.float32,
             )
         elif isinstance(original_observation, spaces.Dict):
@@ -202,7 +212,7 @@ class FlattenComm(BaseParallelWrapper):
         if not self._action_low <= flat[0] < self._action_high:
             raise ValueError(
                 f"the first entry of the action of {agent!r} must be in [{self._action_low}, {self._action_high}), "
-                f"got {flat[0]!r}"
+                f"got {int(flat[0])}"
             )
         return {"action": int(flat[0]), "message": flat[1:]}
 

@@ -9,7 +9,9 @@ Shapes, with ``K`` agents and ``B`` bits per message, over any leading (batch) d
 
 One implementation of the channel serves both faces: the batched face calls :func:`deliver` (route, then
 :func:`corrupt_links`), and the PettingZoo faces (:mod:`wrappers.comm`), which get one message per agent, route while
-stacking them (:func:`stack_on_links`, the same sender order) and then call :func:`corrupt_links`.
+stacking them (:func:`stack_on_links`, the same sender order) and then call :func:`corrupt_links`. Both draw the
+noise from the generator :func:`channel_generator` derives from the reset seed, so they deliver the same bits for the
+same seed.
 """
 
 from __future__ import annotations
@@ -20,12 +22,47 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from wrappers._checks import positive_int
+from wrappers._checks import check_choice, check_seed, positive_int
 
 if TYPE_CHECKING:
     from wrappers.noise import ChannelNoise
 
 DISTANCE_METRICS = ("manhattan", "chebyshev")
+NOISE_SEED_STREAM = 0x636F6D6D  # mixed with the reset seed so the channel's draws differ from the env's
+
+
+def channel_generator(seed: int | None, current: np.random.Generator | None = None) -> np.random.Generator:
+    """The generator a channel draws its noise from after ``reset(seed)``: the one derivation both faces use.
+
+    A seed gives a fresh generator seeded by ``(seed, NOISE_SEED_STREAM)``, so the channel's draws are independent of
+    the env's (which the same seed seeds); ``seed=None`` continues ``current``, or, at a first reset, starts from
+    fresh OS entropy.
+
+    Args:
+        seed: None or an int in [0, 2**64 - 1] (checked by :func:`wrappers._checks.check_seed`).
+        current: the channel's generator so far, or None before its first reset.
+
+    Returns:
+        ``current`` when ``seed`` is None and ``current`` exists, else a new ``np.random.Generator``.
+
+    Raises:
+        TypeError, ValueError: for a seed that is not None or an int in range.
+
+    Example:
+        >>> a, b = channel_generator(3), channel_generator(3)
+        >>> bool(a.integers(1 << 30) == b.integers(1 << 30)), channel_generator(None, a) is a
+        (True, True)
+    """
+    seed = check_seed("seed", seed)
+    if seed is None and current is not None:
+        return current
+    seeds = np.random.SeedSequence() if seed is None else np.random.SeedSequence([seed, NOISE_SEED_STREAM])
+    return np.random.Generator(np.random.PCG64(seeds))
+
+
+def check_distance_metric(metric: object) -> str:
+    """``metric`` if it is one of :data:`DISTANCE_METRICS` (TypeError / ValueError naming ``distance_metric``)."""
+    return check_choice("distance_metric", metric, DISTANCE_METRICS)
 
 
 @functools.lru_cache(maxsize=64)
@@ -225,8 +262,7 @@ def link_distance(positions: np.ndarray, metric: str = "manhattan") -> np.ndarra
         >>> link_distance(np.array([[0, 0], [2, 1]]), metric="chebyshev").tolist()
         [[2], [2]]
     """
-    if metric not in DISTANCE_METRICS:
-        raise ValueError(f"metric must be one of {DISTANCE_METRICS}, got {metric!r}")
+    check_choice("metric", metric, DISTANCE_METRICS)
     positions = np.asarray(positions)
     if positions.ndim < 2 or positions.shape[-1] != 2:
         raise ValueError(f"positions must be shaped (..., K, 2), got shape {positions.shape}")

@@ -6,9 +6,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from wrappers.comm import NOISE_SEED_STREAM
+from wrappers._checks import check_choice, positive_int
+from wrappers.comm import MESSAGE_SPACES, bit_space, check_noise
 from wrappers.noise import ChannelNoise, DrawnAhead
-from wrappers.routing import deliver, link_distance
+from wrappers.routing import channel_generator, check_distance_metric, deliver, link_distance
 
 __all__ = ["BatchedEnv", "VectorCommChannel"]
 
@@ -27,9 +28,9 @@ class BatchedEnv(Protocol):
 class VectorCommChannel:
     """Give every agent of N worlds a ``bits``-bit message per step and deliver it, through ``noise`` if given.
 
-    It routes and corrupts with the same functions as :class:`wrappers.CommChannel` and
-    :class:`wrappers.NoisyChannel`, and derives its generator from the reset seed the same way, so one world here and
-    the PettingZoo face deliver the same bits for the same seed.
+    It takes the channel arguments :class:`wrappers.CommChannel` takes, routes and corrupts with the same functions
+    and derives its generator from the reset seed with the same :func:`wrappers.routing.channel_generator`, so one
+    world here and the PettingZoo face deliver the same bits for the same seed.
 
     Observations are a dict: ``"observation"`` the env's (N, K, ...) observation and ``"messages"`` the received bits
     (N, K, (K-1)·bits) int8, sender-major. What agent i sends at step t is received in the observation step t returns;
@@ -43,6 +44,13 @@ class VectorCommChannel:
         noise: a :class:`wrappers.noise.ChannelNoise`, or None for a noise-free channel.
         distance_metric: "manhattan" or "chebyshev", for noise that depends on the sender–receiver distance (read
             from ``venv.positions()``).
+        message_space: "multibinary" (default) or "multidiscrete": the type of :attr:`single_message_space` and
+            :attr:`single_messages_space`, as for the PettingZoo face (the arrays are the same either way).
+
+    Raises:
+        TypeError: if ``venv`` is not a batched env (no ``num_envs``, ``num_agents``, ``reset`` and ``step``), or
+            for a bad type of ``message_bits``, ``noise``, ``distance_metric`` or ``message_space``.
+        ValueError: for a bad value of those, or fewer than two agents.
 
     Example:
         >>> import commgrid
@@ -62,20 +70,26 @@ class VectorCommChannel:
         message_bits: int = 40,
         noise: ChannelNoise | None = None,
         distance_metric: str = "manhattan",
+        message_space: str = "multibinary",
     ) -> None:
-        if isinstance(message_bits, bool) or not isinstance(message_bits, int | np.integer) or message_bits < 1:
-            raise ValueError(f"message_bits must be a positive int, got {message_bits!r}")
-        if noise is not None and not isinstance(noise, ChannelNoise):
-            raise TypeError(f"noise must be a wrappers.noise.ChannelNoise or None, got {noise!r}")
-        if distance_metric not in ("manhattan", "chebyshev"):
-            raise ValueError(f"distance_metric must be 'manhattan' or 'chebyshev', got {distance_metric!r}")
+        missing = [name for name in ("num_envs", "num_agents", "reset", "step") if not hasattr(venv, name)]
+        if missing or not (callable(venv.reset) and callable(venv.step)):
+            raise TypeError(
+                f"venv must be a batched env such as commgrid.GridVectorEnv (num_envs, num_agents, reset, step), "
+                f"got {type(venv).__name__} {venv!r:.80}"
+            )
+        self.message_bits = positive_int("message_bits", message_bits)
+        self.noise = check_noise(noise)
+        self.distance_metric = check_distance_metric(distance_metric)
+        self.message_space = check_choice("message_space", message_space, MESSAGE_SPACES)
         self.venv = venv
-        self.message_bits = int(message_bits)
-        self.noise = noise
         self._noise = None if noise is None else DrawnAhead(noise)
-        self.distance_metric = distance_metric
-        self.num_envs = venv.num_envs
-        self.num_agents = venv.num_agents
+        self.num_envs = positive_int("venv.num_envs", venv.num_envs)
+        self.num_agents = positive_int("venv.num_agents", venv.num_agents)
+        if self.num_agents < 2:
+            raise ValueError(f"a channel needs at least two agents, got venv.num_agents = {self.num_agents}")
+        self.single_message_space = bit_space(self.message_space, self.message_bits)
+        self.single_messages_space = bit_space(self.message_space, (self.num_agents - 1) * self.message_bits)
         self._shape = (self.num_envs, self.num_agents, self.message_bits)
         self._link_shape = (self.num_envs, self.num_agents, self.num_agents - 1)
         self._received = np.zeros((self.num_envs, self.num_agents, (self.num_agents - 1) * self.message_bits), np.int8)
@@ -87,11 +101,14 @@ class VectorCommChannel:
         return getattr(self.venv, name)
 
     def reset(self, seed: int | None = None) -> tuple[dict[str, np.ndarray], dict]:
-        """Reset every world with zero messages; ``seed`` seeds the env and, derived from it, the channel."""
+        """Reset every world with zero messages; ``seed`` seeds the env and, derived from it, the channel.
+
+        Raises:
+            TypeError, ValueError: for a seed that is not None or an int in [0, 2**64 - 1], before anything changes.
+        """
+        rng = channel_generator(seed, self._rng)  # checks the seed before anything changes
         obs, info = self.venv.reset(seed=seed)
-        if seed is not None or self._rng is None:
-            seeds = np.random.SeedSequence() if seed is None else np.random.SeedSequence([int(seed), NOISE_SEED_STREAM])
-            self._rng = np.random.Generator(np.random.PCG64(seeds))
+        self._rng = rng
         if self._noise is not None:
             self._noise.reset(self._rng, self._link_shape)
         self._received[:] = 0
