@@ -1,4 +1,20 @@
-"""Every commgrid id, in PettingZoo's registry (parallel and AEC) and, as a joint view, in gymnasium's."""
+"""Every commgrid id, in PettingZoo's registry (parallel and AEC) and, as a joint view, in gymnasium's.
+
+One rule for every face of every id (:func:`make_parallel`, ``pettingzoo.make``, :func:`make_aec`,
+:func:`make_vector`, ``gymnasium.make``), because all of them read their options through :func:`split_options`:
+
+- ``message_bits``, ``noise`` and ``message_space`` are channel options: the comm ids take them; the task ids,
+  which have no channel, refuse them with a TypeError.
+- ``noise``: a :class:`wrappers.noise.ChannelNoise`, a config dict (:func:`wrappers.noise.noise_from_config`),
+  ``"paper"`` (the paper's BitFlip for the task) or None (noise-free). The default is the id's own: None for
+  ``...Comm-v0``, ``"paper"`` for ``...NoisyComm-v0``. So ``noise=None`` is noise-free on every comm id and face.
+- ``observation_layout`` in ``{"chw", "hwc", "flat"}`` (:mod:`commgrid.layout`), on every id.
+- everything else goes to the task.
+
+PettingZoo's registry exists from pettingzoo 1.27; on older versions (e.g. the < 1.27 that AgileRL pins) the
+PettingZoo registration is skipped (:data:`PETTINGZOO_REGISTRY` is False) and every face is still built by the
+functions here. The registered entry points are module-level objects, so the envs they make pickle.
+"""
 
 from __future__ import annotations
 
@@ -8,16 +24,34 @@ import gymnasium
 import pettingzoo
 from pettingzoo.utils import parallel_to_aec
 
-__all__ = ["COMM_ENV_IDS", "ENV_IDS", "make_aec", "make_joint", "make_parallel", "make_vector", "register_all"]
+from commgrid.layout import ObservationLayout, VectorObservationLayout, check_layout
+
+__all__ = [
+    "CHANNEL_OPTIONS",
+    "COMM_ENV_IDS",
+    "ENV_IDS",
+    "PETTINGZOO_REGISTRY",
+    "make_aec",
+    "make_joint",
+    "make_parallel",
+    "make_vector",
+    "register_all",
+    "resolve_noise",
+    "split_options",
+]
 
 TASKS = {"HiddenGoal": "commgrid.tasks.hidden_goal:HiddenGoal",
          "CoordinatedSearch": "commgrid.tasks.coordinated_search:CoordinatedSearch"}
 # paper §4.3-4.4: 40 bits per agent; path-finding flips 0→1 w.p. 0.1 and 1→0 w.p. 0.05, search 0.02 / 0.01
 PAPER_NOISE = {"HiddenGoal": (0.1, 0.05), "CoordinatedSearch": (0.02, 0.01)}
 PAPER_MESSAGE_BITS = 40
+KINDS = ("", "Comm", "NoisyComm")
+CHANNEL_OPTIONS = ("message_bits", "noise", "message_space")
 
 ENV_IDS = tuple(f"commgrid/{name}-v0" for name in TASKS)
 COMM_ENV_IDS = tuple(f"commgrid/{name}{kind}-v0" for name in TASKS for kind in ("Comm", "NoisyComm"))
+ALL_IDS = (*ENV_IDS, *COMM_ENV_IDS)
+PETTINGZOO_REGISTRY = hasattr(pettingzoo, "parallel_registry") and callable(getattr(pettingzoo, "register", None))
 
 
 def _task_class(name: str) -> type:
@@ -25,62 +59,107 @@ def _task_class(name: str) -> type:
     return getattr(__import__(module, fromlist=[attr]), attr)
 
 
-def _base_factory(name: str):
-    def factory(**kwargs: Any):
-        return _task_class(name)(**kwargs)
-
-    factory.__name__ = f"make_{name}"
-    factory.__doc__ = f"Build commgrid/{name}-v0 with its keyword arguments."
-    return factory
-
-
-def _comm_factory(name: str, noisy: bool):
-    def factory(message_bits: int = PAPER_MESSAGE_BITS, noise: Any = "paper", **kwargs: Any):
-        from wrappers import BitFlip, CommChannel, NoisyChannel
-
-        env = CommChannel(_task_class(name)(**kwargs), message_bits=message_bits)
-        if not noisy:
-            return env
-        if isinstance(noise, str) and noise == "paper":
-            noise = BitFlip(*PAPER_NOISE[name])
-        return NoisyChannel(env, noise)
-
-    kind = "NoisyComm" if noisy else "Comm"
-    factory.__name__ = f"make_{name}{kind}"
-    factory.__doc__ = (
-        f"Build commgrid/{name}{kind}-v0: the task behind a {PAPER_MESSAGE_BITS}-bit channel"
-        + (f" with BitFlip{PAPER_NOISE[name]} noise unless ``noise`` is given." if noisy else ".")
-    )
-    return factory
-
-
-FACTORIES = {f"commgrid/{name}-v0": _base_factory(name) for name in TASKS}
-FACTORIES.update(
-    {f"commgrid/{name}{kind}-v0": _comm_factory(name, kind == "NoisyComm") for name in TASKS
-     for kind in ("Comm", "NoisyComm")}
-)
-
-
-def _lookup(env_id: str):
+def _split_id(env_id: object) -> tuple[str, str]:
+    """``"commgrid/HiddenGoalNoisyComm-v0"`` → ``("HiddenGoal", "NoisyComm")``, checking the id."""
     if not isinstance(env_id, str):
         raise TypeError(f"env_id must be a str, got {env_id!r}")
-    if env_id not in FACTORIES:
-        raise ValueError(f"unknown commgrid id {env_id!r}; registered ids are {sorted(FACTORIES)}")
-    return FACTORIES[env_id]
+    if env_id not in ALL_IDS:
+        raise ValueError(f"unknown commgrid id {env_id!r}; registered ids are {sorted(ALL_IDS)}")
+    name = env_id[len("commgrid/"):-len("-v0")]
+    for kind in ("NoisyComm", "Comm"):
+        if name.endswith(kind):
+            return name[: -len(kind)], kind
+    return name, ""
+
+
+def resolve_noise(task: str, noise: Any) -> Any:
+    """The noise model that ``noise`` names for ``task``: a model as is, a config dict rebuilt, ``"paper"`` the
+    paper's BitFlip, None noise-free.
+
+    Raises:
+        TypeError: for anything else (e.g. a float).
+        ValueError: for another string or a bad config.
+
+    Example:
+        >>> resolve_noise("HiddenGoal", "paper")
+        BitFlip(p01=0.1, p10=0.05)
+        >>> resolve_noise("CoordinatedSearch", {"type": "MessageDrop", "p": 0.2})
+        MessageDrop(p=0.2)
+    """
+    from wrappers.comm import check_noise
+    from wrappers.noise import BitFlip, noise_from_config
+
+    if isinstance(noise, str):
+        if noise != "paper":
+            raise ValueError(f"noise must be a ChannelNoise, a noise config dict, 'paper' or None, got {noise!r}")
+        return BitFlip(*PAPER_NOISE[task])
+    if isinstance(noise, dict):
+        return noise_from_config(noise)
+    return check_noise(noise)
+
+
+def split_options(env_id: str, kwargs: dict[str, Any]) -> tuple[str, dict[str, Any] | None, str, dict[str, Any]]:
+    """Split an id's keyword arguments into ``(task, channel, layout, task_kwargs)``: the one rule of every face.
+
+    Args:
+        env_id: a registered id.
+        kwargs: the keyword arguments given for it (not modified).
+
+    Returns:
+        The task's name, the channel's arguments for :class:`wrappers.CommChannel` / :class:`wrappers.VectorCommChannel`
+        (None for a task id), the observation layout and the task's own arguments.
+
+    Raises:
+        TypeError: for channel options given to a task id, or an option of the wrong type.
+        ValueError: for an unknown id or a bad option value.
+
+    Example:
+        >>> task, channel, layout, rest = split_options("commgrid/HiddenGoalNoisyComm-v0", {"noise": None, "size": 5})
+        >>> task, channel, layout, rest
+        ('HiddenGoal', {'message_bits': 40, 'noise': None, 'message_space': 'multibinary'}, 'chw', {'size': 5})
+    """
+    task, kind = _split_id(env_id)
+    rest = dict(kwargs)
+    layout = check_layout(rest.pop("observation_layout", "chw"))
+    if not kind:
+        given = [name for name in CHANNEL_OPTIONS if name in rest]
+        if given:
+            raise TypeError(
+                f"{env_id} has no channel, so it takes no {', '.join(given)}; the comm ids "
+                f"commgrid/{task}Comm-v0 and commgrid/{task}NoisyComm-v0 do"
+            )
+        return task, None, layout, rest
+    channel = {
+        "message_bits": rest.pop("message_bits", PAPER_MESSAGE_BITS),
+        "noise": resolve_noise(task, rest.pop("noise", "paper" if kind == "NoisyComm" else None)),
+        "message_space": rest.pop("message_space", "multibinary"),
+    }
+    return task, channel, layout, rest
 
 
 def make_parallel(env_id: str, **kwargs: Any) -> pettingzoo.ParallelEnv:
-    """Build a registered id as a PettingZoo ParallelEnv.
+    """Build a registered id as a PettingZoo ParallelEnv (what ``pettingzoo.make("parallel", id)`` gives).
 
     Args:
         env_id: e.g. ``"commgrid/HiddenGoal-v0"``.
-        **kwargs: the env's arguments.
+        **kwargs: the env's arguments and the options of the module docstring.
 
     Example:
         >>> make_parallel("commgrid/HiddenGoal-v0", size=5).possible_agents
         ['agent_0', 'agent_1']
+        >>> flat = make_parallel("commgrid/HiddenGoalComm-v0", observation_layout="flat")
+        >>> flat.observation_space("agent_0")["observation"]
+        Box(0.0, 1.0, (200,), float32)
     """
-    return _lookup(env_id)(**kwargs)
+    task, channel, layout, task_kwargs = split_options(env_id, kwargs)
+    env = _task_class(task)(**task_kwargs)
+    if layout != "chw":
+        env = ObservationLayout(env, layout)
+    if channel is None:
+        return env
+    from wrappers.comm import CommChannel
+
+    return CommChannel(env, **channel)
 
 
 def make_aec(env_id: str, **kwargs: Any) -> pettingzoo.AECEnv:
@@ -101,12 +180,13 @@ def make_vector(env_id: str, num_envs: int, **kwargs: Any):
     """Build the batched face of an id with ``num_envs`` worlds.
 
     A task id gives a :class:`commgrid.vector.GridVectorEnv`; a comm id gives a :class:`wrappers.VectorCommChannel`
-    over it, with the same channel (bits, noise) as the id's PettingZoo face.
+    over it, with the same channel (bits, noise, message space) as the id's PettingZoo face for the same arguments;
+    a layout other than ``"chw"`` adds a :class:`commgrid.layout.VectorObservationLayout` under the channel.
 
     Args:
         env_id: a registered id.
         num_envs: N, the number of worlds.
-        **kwargs: the env's arguments (``message_bits`` and ``noise`` for comm ids).
+        **kwargs: the env's arguments and the options of the module docstring.
 
     Example:
         >>> make_vector("commgrid/CoordinatedSearch-v0", num_envs=4, size=5).num_envs
@@ -116,42 +196,59 @@ def make_vector(env_id: str, num_envs: int, **kwargs: Any):
     """
     from commgrid.vector import GridVectorEnv
 
-    _lookup(env_id)
-    task, kind = _split_id(env_id)
-    if not kind:
-        return GridVectorEnv(_task_class(task), num_envs, **kwargs)
-    from wrappers import BitFlip
+    task, channel, layout, task_kwargs = split_options(env_id, kwargs)
+    venv = GridVectorEnv(_task_class(task), num_envs, **task_kwargs)
+    if layout != "chw":
+        venv = VectorObservationLayout(venv, layout)
+    if channel is None:
+        return venv
     from wrappers.vector import VectorCommChannel
 
-    message_bits = kwargs.pop("message_bits", PAPER_MESSAGE_BITS)
-    noise = kwargs.pop("noise", "paper") if kind == "NoisyComm" else kwargs.pop("noise", None)
-    if isinstance(noise, str) and noise == "paper":
-        noise = BitFlip(*PAPER_NOISE[task])
-    return VectorCommChannel(GridVectorEnv(_task_class(task), num_envs, **kwargs), message_bits, noise=noise)
+    return VectorCommChannel(venv, **channel)
 
 
-def _split_id(env_id: str) -> tuple[str, str]:
-    """``"commgrid/HiddenGoalNoisyComm-v0"`` → ``("HiddenGoal", "NoisyComm")``."""
-    name = env_id[len("commgrid/"):-len("-v0")]
-    for kind in ("NoisyComm", "Comm"):
-        if name.endswith(kind):
-            return name[: -len(kind)], kind
-    return name, ""
+_FACES = {"parallel": make_parallel, "aec": make_aec, "joint": make_joint}
 
 
-def _joint_entry(env_id: str):
-    def entry(**kwargs: Any) -> gymnasium.Env:
-        return make_joint(env_id, **kwargs)
+class EntryPoint:
+    """A registry entry point: builds ``env_id`` on one face. A module-level class, so made envs pickle.
 
-    return entry
+    Args:
+        env_id: a registered id.
+        face: ``"parallel"``, ``"aec"`` or ``"joint"``.
+
+    Example:
+        >>> EntryPoint("commgrid/HiddenGoal-v0", "joint")(size=4).action_space
+        MultiDiscrete([5 5])
+    """
+
+    def __init__(self, env_id: str, face: str) -> None:
+        if face not in _FACES:
+            raise ValueError(f"face must be one of {sorted(_FACES)}, got {face!r}")
+        self.env_id = env_id
+        self.face = face
+
+    def __call__(self, **kwargs: Any) -> Any:
+        return _FACES[self.face](self.env_id, **kwargs)
+
+    def __repr__(self) -> str:
+        return f"EntryPoint({self.env_id!r}, {self.face!r})"
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, EntryPoint) and (self.env_id, self.face) == (other.env_id, other.face)
+
+    def __hash__(self) -> int:
+        return hash((self.env_id, self.face))
 
 
 def register_all() -> None:
-    """Register every id in PettingZoo's parallel and AEC registries and the task ids in gymnasium's."""
-    for env_id, factory in FACTORIES.items():
-        if env_id not in pettingzoo.parallel_registry:
-            pettingzoo.register("parallel", env_id, entry_point=factory)
-            pettingzoo.register("aec", env_id, entry_point=lambda _f=factory, **kw: parallel_to_aec(_f(**kw)))
+    """Register every id in PettingZoo's parallel and AEC registries (where pettingzoo has them) and the task ids,
+    as joint views, in gymnasium's."""
+    if PETTINGZOO_REGISTRY:
+        for env_id in ALL_IDS:
+            if env_id not in pettingzoo.parallel_registry:
+                pettingzoo.register("parallel", env_id, entry_point=EntryPoint(env_id, "parallel"))
+                pettingzoo.register("aec", env_id, entry_point=EntryPoint(env_id, "aec"))
     for env_id in ENV_IDS:
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=_joint_entry(env_id), disable_env_checker=False)
+            gymnasium.register(id=env_id, entry_point=EntryPoint(env_id, "joint"), disable_env_checker=False)
