@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# CI leg: RLlib PPO (examples/rllib_ppo.py) in its own venv, since ray[rllib] pins gymnasium 1.2.2.
+# Creates the venv afresh (VENV_RLLIB, default /tmp/venv-rllib), installs the CPU torch first (the wheel on this
+# machine's disk; anything else pulls a multi-GB CUDA build), then ray[rllib] with the project in one resolve, and
+# runs the engine test: two PPO iterations on two env-runner processes, then the trained module's bits checked.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+venv="${VENV_RLLIB:-/tmp/venv-rllib}"
+python -m venv --clear "$venv"
+"$venv/bin/python" -m pip install --quiet "torch==2.13.0"
+"$venv/bin/python" -m pip install --quiet "ray[rllib]==2.60.0" -e . "pytest>=7.4"
+"$venv/bin/python" -c "import ray.rllib, commgrid, torch; print('ray', ray.__version__, 'torch', torch.__version__)"
+OMP_NUM_THREADS=1 "$venv/bin/python" -m pytest -q -p no:cacheprovider tests/test_engines_rllib.py tests/test_engines_common.py
