@@ -20,7 +20,7 @@ import pettingzoo
 import pytest
 from gymnasium import spaces
 
-import commgrid  # noqa: F401  (registers the ids)
+import commgrid
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -121,13 +121,13 @@ def random_policy(env: pettingzoo.ParallelEnv, seed: int = 0) -> Callable[[dict]
 
 
 def test_random_bits_travel_noise_free():
-    env = pettingzoo.make("parallel", "commgrid/HiddenGoalComm-v0", **SMALL)
+    env = commgrid.make_parallel("commgrid/HiddenGoalComm-v0", **SMALL)
     transitions = run_policy(env, random_policy(env), steps=40)
     assert assert_messages_travel(transitions, SMALL["message_bits"]) == 40 * 2 * 8
 
 
 def test_the_check_sees_noise():
-    env = pettingzoo.make("parallel", "commgrid/HiddenGoalNoisyComm-v0", **SMALL)
+    env = commgrid.make_parallel("commgrid/HiddenGoalNoisyComm-v0", **SMALL)
     transitions = run_policy(env, random_policy(env), steps=200)
     with pytest.raises(AssertionError):
         assert_messages_travel(transitions, SMALL["message_bits"])
@@ -138,7 +138,7 @@ def test_the_check_sees_noise():
 def test_the_check_reads_flat_spaces():
     from wrappers import FlattenComm
 
-    env = FlattenComm(pettingzoo.make("parallel", "commgrid/HiddenGoalComm-v0", **SMALL))
+    env = FlattenComm(commgrid.make_parallel("commgrid/HiddenGoalComm-v0", **SMALL))
     assert isinstance(env.action_space("agent_0"), spaces.MultiDiscrete)
     transitions = run_policy(env, random_policy(env), steps=20)
     assert assert_messages_travel(transitions, SMALL["message_bits"]) == 20 * 2 * 8
