@@ -4,6 +4,7 @@ import warnings
 from typing import ClassVar
 
 import numpy as np
+import pettingzoo
 import pytest
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -67,6 +68,10 @@ class Counter(ParallelEnv):
         pass
 
 
+# pettingzoo < 1.25's AEC api_test reads observation_space(agent)["observation"] of every Dict observation space
+OLD_AEC_API_TEST = tuple(int(part) for part in pettingzoo.__version__.split(".")[:2]) < (1, 25)
+
+
 def flat_action(first, bits):
     return np.array([first, *bits], dtype=np.int64)
 
@@ -82,7 +87,8 @@ def test_pettingzoo_parallel_and_aec_api(observation, dict_obs, noisy):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _parallel_api_check(build(), num_cycles=40)
-        _aec_api_check(parallel_to_aec(build()), num_cycles=40)
+        if not (observation == "dict" and dict_obs and OLD_AEC_API_TEST):
+            _aec_api_check(parallel_to_aec(build()), num_cycles=40)
 
 
 def test_action_space_is_multidiscrete_keeping_the_start():

@@ -13,10 +13,17 @@ from commgrid import COMM_ENV_IDS, GridVectorEnv, HiddenGoal
 from wrappers import BitFlip, CommChannel, GilbertElliott, MessageDrop, VectorCommChannel
 
 
+def make(face, env_id, **kwargs):
+    """``pettingzoo.make`` where pettingzoo has a registry (>= 1.27), else commgrid's own builders of the id."""
+    if commgrid.PETTINGZOO_REGISTRY:
+        return pettingzoo.make(face, env_id, **kwargs)
+    return (commgrid.make_parallel if face == "parallel" else commgrid.make_aec)(env_id, **kwargs)
+
+
 @pytest.mark.parametrize("env_id", COMM_ENV_IDS)
 def test_comm_ids_pass_pettingzoo_checks(env_id):
-    pzt.parallel_api_test(pettingzoo.make("parallel", env_id), num_cycles=200)
-    pzt.api_test(pettingzoo.make("aec", env_id), num_cycles=100)
+    pzt.parallel_api_test(make("parallel", env_id), num_cycles=200)
+    pzt.api_test(make("aec", env_id), num_cycles=100)
 
 
 @pytest.mark.parametrize(
@@ -29,13 +36,13 @@ def test_comm_ids_pass_pettingzoo_checks(env_id):
     ],
 )
 def test_comm_ids_carry_the_paper_settings(env_id, noise):
-    env = pettingzoo.make("parallel", env_id)
+    env = make("parallel", env_id)
     assert env.action_space("agent_0")["message"].n == 40
     assert repr(getattr(env, "noise", None)) == noise
     venv = commgrid.make_vector(env_id, 3)
     assert venv.message_bits == 40
     assert repr(venv.noise) == noise
-    small = pettingzoo.make("parallel", env_id, message_bits=8, size=6)
+    small = make("parallel", env_id, message_bits=8, size=6)
     assert small.observation_space("agent_1")["messages"].n == 8
     assert small.unwrapped.world.size == 6
 
