@@ -35,6 +35,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import BaseParallelWrapper
 
+from wrappers._checks import check_choice
+
 OBSERVATION_MODES = ("box", "dict")
 
 
@@ -101,8 +103,7 @@ class FlattenComm(BaseParallelWrapper):
     """
 
     def __init__(self, env: ParallelEnv, observation: str = "box"):
-        if observation not in OBSERVATION_MODES:
-            raise ValueError(f"observation must be one of {OBSERVATION_MODES}, got {observation!r}")
+        check_choice("observation", observation, OBSERVATION_MODES)
         original_action, message_bits, original_observation, messages_space = _comm_spaces(env)
         super().__init__(env)
         self.observation_mode = observation

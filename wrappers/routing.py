@@ -227,6 +227,7 @@ def unflatten_links(delivered: np.ndarray, message_bits: int) -> np.ndarray:
         Array ``(..., K, K-1, B)`` (a view when possible).
 
     Raises:
+        TypeError: if ``message_bits`` is not an int.
         ValueError: if the last axis is not a multiple of ``message_bits`` or ``message_bits`` is below 1.
 
     Example:
@@ -235,7 +236,8 @@ def unflatten_links(delivered: np.ndarray, message_bits: int) -> np.ndarray:
     """
     delivered = np.asarray(delivered)
     _require_agent_axis(delivered, "delivered", 2)
-    if message_bits < 1 or delivered.shape[-1] % message_bits:
+    message_bits = positive_int("message_bits", message_bits)
+    if delivered.shape[-1] % message_bits:
         raise ValueError(
             f"message_bits must be a positive divisor of the last axis {delivered.shape[-1]}, got {message_bits!r}"
         )
