@@ -488,3 +488,26 @@ def test_render_adds_a_strip_of_bits_per_agent():
     ansi.reset(seed=0)
     ansi.step(comm_actions({"walker_0": np.array([1, 1, 0], np.int8), "walker_1": np.array([0, 0, 1], np.int8)}))
     assert ansi.render().splitlines()[-2:] == ["walker_0: 110", "walker_1: 001"]
+
+
+@pytest.mark.parametrize("noise", [None, BitFlip(0.2, 0.1)], ids=["clean", "noisy"])
+@pytest.mark.parametrize(("seed", "error"), [(-1, ValueError), (2**64, ValueError), (1.5, TypeError),
+                                             (True, TypeError), ("3", TypeError), (np.array(3), TypeError)])
+def test_a_refused_seed_changes_nothing(noise, seed, error):
+    """reset(seed=...) is checked before the inner env or the channel's generator move: the run goes on as if the
+    bad call had not happened."""
+    def run(bad_call):
+        env = CommChannel(LineWalk(num_agents=2, terminate_on_goal=False), 6, noise=noise)
+        env.reset(seed=4)
+        rng = np.random.default_rng(0)
+        received = []
+        for step in range(20):  # within the 25 cycles of one episode
+            if bad_call and step == 10:
+                with pytest.raises(error, match="seed"):
+                    env.reset(seed=seed)
+            observations, *_ = env.step(comm_actions(random_messages(env, rng)))
+            received.append([observations[agent]["messages"] for agent in env.possible_agents])
+        return np.array(received)
+
+    np.testing.assert_array_equal(run(bad_call=True), run(bad_call=False))
+    assert CommChannel(LineWalk(), 4).reset(seed=np.uint64(2**64 - 1))[0]["walker_0"]["messages"].tolist() == [0] * 8
