@@ -14,10 +14,12 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-__all__ = ["MARKER_FILES", "check_own_packages"]
+__all__ = ["INIT_MARKERS", "MARKER_FILES", "check_own_packages"]
 
 # a file of each sibling that the unrelated packages of the same name do not have
 MARKER_FILES = {"wrappers": "routing.py", "baselines": "diffcomm.py"}
+# text in a sibling's __init__.py that says it is ours (an unrelated package installed over ours replaces that file)
+INIT_MARKERS = {"wrappers": '__distribution__ = "commgrid"'}
 
 
 def _owners(name: str) -> list[str]:
@@ -68,3 +70,5 @@ def check_own_packages(names: tuple[str, ...] = ("wrappers", "baselines"), root:
         found = str(locations[0]) if locations else str(spec.origin)
         if locations != [expected.resolve()] or not (expected / MARKER_FILES[name]).is_file():
             raise _shadow_error(name, found, expected)
+        if name in INIT_MARKERS and INIT_MARKERS[name] not in (expected / "__init__.py").read_text(encoding="utf-8"):
+            raise _shadow_error(name, f"{found}/__init__.py (written over ours)", expected)

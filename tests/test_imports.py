@@ -83,6 +83,18 @@ def test_an_unrelated_package_of_the_same_name_is_named_when_it_shadows_ours(pac
     assert "Fix: " in message
 
 
+def test_an_unrelated_wrappers_installed_over_ours_is_named(tmp_path):
+    """Both distributions in one site-packages: the other's __init__.py has replaced ours beside our modules."""
+    import shutil
+
+    for package in ("commgrid", "wrappers", "baselines"):
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "wrappers" / "__init__.py").write_text('"""Someone else\'s wrappers."""\n')
+    result = subprocess.run([sys.executable, "-c", "import commgrid"], capture_output=True, text=True, cwd=tmp_path)
+    assert result.returncode != 0
+    assert "__init__.py (written over ours), which is not commgrid's own 'wrappers' package" in result.stderr
+
+
 def test_our_own_packages_pass_the_shadow_check():
     from commgrid._packages import check_own_packages
 

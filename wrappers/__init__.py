@@ -1,4 +1,8 @@
-"""Message routing, channel noise models and PettingZoo channel wrappers (numpy, gymnasium, pettingzoo only)."""
+"""Message routing, channel noise models and PettingZoo channel wrappers (numpy, gymnasium, pettingzoo only).
+
+Part of the commgrid distribution (``commgrid._packages`` checks this line to tell it from PyPI's unrelated
+``wrappers``): __distribution__ = "commgrid"
+"""
 
 from wrappers.comm import CommChannel, NoisyChannel
 from wrappers.flatten import FlattenComm
@@ -16,6 +20,8 @@ from wrappers.routing import (
     unroute,
 )
 from wrappers.vector import VectorCommChannel
+
+__distribution__ = "commgrid"
 
 __all__ = [
     "BitFlip",
