@@ -1,6 +1,6 @@
 """Message routing, channel noise models and PettingZoo channel wrappers (numpy, gymnasium, pettingzoo only).
 
-Part of the commgrid distribution (``commgrid._packages`` checks this line to tell it from PyPI's unrelated
+Part of the commgrid distribution (``import commgrid`` checks this line to tell it from PyPI's unrelated
 ``wrappers``): __distribution__ = "commgrid"
 """
 
