@@ -344,10 +344,11 @@ def test_wrappers_read_no_other_wrappers_private_members():
     assert offenders == []
 
 
-def test_noisy_channel_seed_checks_and_step_before_reset():
-    env = CommChannel(LineWalk(num_agents=2), 4, noise=BitFlip(0.1))
-    with pytest.raises(RuntimeError, match="before reset"):
-        env.step({})
+@pytest.mark.parametrize("noise", [None, BitFlip(0.1)], ids=["clean", "noisy"])
+def test_channel_seed_checks_and_step_before_reset(noise):
+    env = CommChannel(LineWalk(num_agents=2), 4, noise=noise)
+    with pytest.raises(ValueError, match=r"step\(\) called before reset\(\)"):
+        env.step({a: {"action": 0, "message": np.zeros(4, np.int8)} for a in env.possible_agents})
     with pytest.raises(ValueError, match="got -1"):
         env.reset(seed=-1)
     with pytest.raises(TypeError, match=r"got 1\.5"):

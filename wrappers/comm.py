@@ -232,6 +232,7 @@ class CommChannel(_ChannelWrapper):
         self.message_bits = message_bits
         self._noise = None if noise is None else DrawnAhead(noise)
         self._rng: np.random.Generator | None = None
+        self._was_reset = False
         self._agent_index = {agent: index for index, agent in enumerate(agents)}
         shared_action_space = spaces.Dict(action=action_space, message=bit_space(self.message_space, message_bits))
         shared_observation_space = spaces.Dict(
@@ -325,6 +326,7 @@ class CommChannel(_ChannelWrapper):
             self._noise.reset(self._rng, self._link_shape)
         self._links = self._received = np.zeros(self._link_bits_shape, dtype=bool)
         self._senders = np.zeros(self._senders.shape, dtype=bool)
+        self._was_reset = True
         if self.count_corrupted:
             infos = self._with_counts(infos, observations)
         return self._with_messages(observations, self._links), infos
@@ -344,7 +346,7 @@ class CommChannel(_ChannelWrapper):
             TypeError: if ``actions`` or an agent's action is not a mapping, or a message is not an int/bool array.
             ValueError: for an agent not in ``env.agents``, missing or extra keys, a message of the wrong shape or
                 with values other than 0 and 1, or distance-dependent noise lacking a position it needs.
-            RuntimeError: if a noisy channel is stepped before :meth:`reset`.
+            ValueError: if called before :meth:`reset` (as the batched face and the grid envs say).
 
         Example:
             >>> actions = {a: {"action": 0, "message": np.ones(40, np.int8)} for a in env.agents}  # doctest: +SKIP
@@ -352,8 +354,8 @@ class CommChannel(_ChannelWrapper):
         """
         if not isinstance(actions, dict) and not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        if self._noise is not None and self._rng is None:
-            raise RuntimeError("CommChannel.step called before reset() on a noisy channel")
+        if not self._was_reset:
+            raise ValueError("step() called before reset()")
         live_agents = self.env.agents
         parts = self._split_every_action(actions, live_agents)
         if parts is None:  # not one valid action per agent in order: check one by one, which also names the error
