@@ -241,6 +241,22 @@ class EntryPoint:
         return hash((self.env_id, self.face))
 
 
+def make_joint_hidden_goal(**kwargs: Any) -> gymnasium.Env:
+    """gymnasium's entry point of ``commgrid/HiddenGoal-v0`` (a named function, so the spec serialises to JSON)."""
+    return make_joint("commgrid/HiddenGoal-v0", **kwargs)
+
+
+def make_joint_coordinated_search(**kwargs: Any) -> gymnasium.Env:
+    """gymnasium's entry point of ``commgrid/CoordinatedSearch-v0`` (a named function, so the spec serialises)."""
+    return make_joint("commgrid/CoordinatedSearch-v0", **kwargs)
+
+
+GYMNASIUM_ENTRY_POINTS = {
+    "commgrid/HiddenGoal-v0": "commgrid.registration:make_joint_hidden_goal",
+    "commgrid/CoordinatedSearch-v0": "commgrid.registration:make_joint_coordinated_search",
+}
+
+
 def register_all() -> None:
     """Register every id in PettingZoo's parallel and AEC registries (where pettingzoo has them) and the task ids,
     as joint views, in gymnasium's."""
@@ -251,4 +267,4 @@ def register_all() -> None:
                 pettingzoo.register("aec", env_id, entry_point=EntryPoint(env_id, "aec"))
     for env_id in ENV_IDS:
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=EntryPoint(env_id, "joint"), disable_env_checker=False)
+            gymnasium.register(id=env_id, entry_point=GYMNASIUM_ENTRY_POINTS[env_id], disable_env_checker=False)

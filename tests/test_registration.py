@@ -173,6 +173,8 @@ def test_gymnasium_joint_view_takes_the_layout_and_pickles(layout):
         for agent in obs:
             np.testing.assert_array_equal(obs[agent], clone_obs[agent])
     assert obs["agent_0"].shape == {"chw": (2, 5, 5), "hwc": (5, 5, 2), "flat": (50,)}[layout]
+    again = gymnasium.make(gymnasium.envs.registration.EnvSpec.from_json(env.spec.to_json()))
+    assert again.observation_space == env.observation_space
 
 
 @needs_registry

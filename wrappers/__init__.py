@@ -8,6 +8,7 @@ from wrappers.comm import CommChannel, NoisyChannel
 from wrappers.flatten import FlattenComm
 from wrappers.noise import BitFlip, ChannelNoise, Compose, DistanceBitFlip, DrawnAhead, GilbertElliott, MessageDrop
 from wrappers.routing import (
+    channel_generator,
     corrupt,
     corrupt_links,
     deliver,
@@ -35,6 +36,7 @@ __all__ = [
     "MessageDrop",
     "NoisyChannel",
     "VectorCommChannel",
+    "channel_generator",
     "corrupt",
     "corrupt_links",
     "deliver",
