@@ -7,9 +7,9 @@ Box as height-width-channels and has CNN presets for few sizes; flat planes go t
 ``Dict(observation, messages)``, so RLlib's ``FlattenObservations`` connector turns it into one vector (the
 received bits one-hot) in the env runners.
 
-Run (needs ``ray[rllib]``; see .ci/engines-rllib.sh for a venv):  python examples/rllib_ppo.py --iterations 20
-On a Ray cluster:  python examples/rllib_ppo.py --address auto --num-env-runners 16 (run on a node of the cluster,
-with commgrid installed on every node; see the README's note).
+Run (needs ``ray[rllib]``; .ci/engines-rllib.sh builds a venv for it):  python examples/rllib_ppo.py --iterations 20
+On a Ray cluster (from a node of it, commgrid installed on every node; see the README's note):
+    python examples/rllib_ppo.py --address auto --num-env-runners 16 --cpus-per-env-runner 1
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ class Args:
     message_bits: int = 8  # bits each agent sends per step
     iterations: int = 20  # algo.train() calls
     num_env_runners: int = 2  # rollout worker processes
+    cpus_per_env_runner: float = 0.5  # two runners and the learner fit on two cores; 1 on a cluster
     rollout_fragment_length: int = 128  # env steps per runner per sample call
     train_batch_size: int = 1_024  # env steps per iteration
     minibatch_size: int = 256
@@ -82,7 +83,7 @@ def make_config(args: Args):
         .env_runners(
             num_env_runners=args.num_env_runners,
             num_envs_per_env_runner=1,
-            num_cpus_per_env_runner=0.5,  # two runners and the learner fit on two cores
+            num_cpus_per_env_runner=args.cpus_per_env_runner,
             rollout_fragment_length=args.rollout_fragment_length,
             env_to_module_connector=lambda env, spaces=None, device=None: FlattenObservations(multi_agent=True),
         )

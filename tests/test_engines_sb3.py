@@ -36,7 +36,7 @@ def test_trained_policy_sends_bits_that_arrive(trained):
     example, args, result = trained
     act = example.pettingzoo_policy(result.model)
     kwargs = args.env_kwargs()
-    noise_free = example.make_pettingzoo_env("commgrid/HiddenGoalComm-v0", kwargs)
+    noise_free = example.make_pettingzoo_env(args.env_id, {**kwargs, "noise": None})
     assert assert_messages_travel(run_policy(noise_free, act, steps=50), args.message_bits) == 50 * 2 * 8
     noisy = example.make_pettingzoo_env(args.env_id, kwargs)
     # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 1600 bits, standard error < 0.75%
