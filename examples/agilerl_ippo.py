@@ -10,7 +10,10 @@ AgileRL pins ``pettingzoo<1.27``, which has no ``pettingzoo.make``: the env come
 ``commgrid.make_parallel(id, ...)`` (the same ids and options). AgileRL 2.58 also imports ``peft`` without declaring
 it; see .ci/engines-agilerl.sh for a venv that works.
 
-Run (~1 min here):  python examples/agilerl_ippo.py --total-steps 20000
+Run (needs ``agilerl``):  python examples/agilerl_ippo.py  (20,480 env steps: 75 s here, the machine shared)
+
+These runs show the wiring, not a solved task: plain RL learns to talk through a discrete channel slowly (RCL on
+SB3 needs ~1.5M env steps on a 3×3 grid, see the README), which is what ``baselines.DiffComm`` is for.
 """
 
 from __future__ import annotations

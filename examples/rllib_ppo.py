@@ -7,7 +7,12 @@ Box as height-width-channels and has CNN presets for few sizes; flat planes go t
 ``Dict(observation, messages)``, so RLlib's ``FlattenObservations`` connector turns it into one vector (the
 received bits one-hot) in the env runners.
 
-Run (needs ``ray[rllib]``; .ci/engines-rllib.sh builds a venv for it):  python examples/rllib_ppo.py --iterations 20
+Run (needs ``ray[rllib]``):  python examples/rllib_ppo.py  (20 iterations, 20,480 env steps: 115 s here, the
+machine shared, ~30 s of it starting Ray)
+
+These runs show the wiring, not a solved task: plain RL learns to talk through a discrete channel slowly (RCL on
+SB3 needs ~1.5M env steps on a 3×3 grid, see the README), which is what ``baselines.DiffComm`` is for.
+
 On a Ray cluster (from a node of it, commgrid installed on every node; see the README's note):
     python examples/rllib_ppo.py --address auto --num-env-runners 16 --cpus-per-env-runner 1
 """

@@ -14,7 +14,10 @@ Why SuperSuit rather than :class:`baselines.sb3_vecenv.CommVecEnv`: this is the 
 it is the one SB3 users know. ``CommVecEnv`` (what ``baselines.RCL`` trains on) steps all worlds at once on the
 batched face and can add a centralised state; prefer it for long runs of commgrid's own ids.
 
-Run (2-core machine, ~1 min):  python examples/sb3_supersuit.py --total-timesteps 100000
+Run:  python examples/sb3_supersuit.py  (100,352 agent-steps: 57 s here, the machine shared)
+
+These runs show the wiring, not a solved task: plain RL learns to talk through a discrete channel slowly (RCL on
+SB3 needs ~1.5M env steps on a 3×3 grid, see the README), which is what ``baselines.DiffComm`` is for.
 """
 
 from __future__ import annotations

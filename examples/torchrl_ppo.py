@@ -8,7 +8,10 @@ distribution), so the env goes through ``wrappers.FlattenComm``: the action beco
 (the move, then the bits to send) and the observation a flat Box (the grid planes, then the received bits). A small
 ``MultiCategorical`` distribution (independent categoricals, log-probabilities summed) samples that action.
 
-Run (2-core machine, ~1 min):  python examples/torchrl_ppo.py --total-frames 50000
+Run:  python examples/torchrl_ppo.py  (50,000 env steps: 5 min here, the machine shared; 106 s of CPU)
+
+These runs show the wiring, not a solved task: plain RL learns to talk through a discrete channel slowly (RCL on
+SB3 needs ~1.5M env steps on a 3×3 grid, see the README), which is what ``baselines.DiffComm`` is for.
 """
 
 from __future__ import annotations
