@@ -28,7 +28,20 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pettingzoo
+import ray
 import torch
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.connectors.env_to_module import FlattenObservations
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
+from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+from ray.rllib.utils.numpy import flatten_inputs_to_1d_tensor
+from ray.rllib.utils.spaces.space_utils import get_base_struct_from_space
+from ray.tune.registry import register_env
+
+if __name__ != "__main__":  # imported (examples/ is no package): workers cannot import this file, so ship its code
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
 # -- arguments -------------------------------------------------------------------------------------------------------
 
@@ -65,9 +78,6 @@ ENV_NAME = "commgrid_parallel"  # the name RLlib knows the env by; its config sa
 
 def env_creator(config: dict):
     """Build the commgrid id named in ``config`` for RLlib (runs in every env-runner process)."""
-    import pettingzoo
-    from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
-
     import commgrid  # noqa: F401  (registers the commgrid ids with PettingZoo in this process)
 
     return ParallelPettingZooEnv(pettingzoo.make("parallel", config["env_id"], **config["env_kwargs"]))
@@ -78,9 +88,6 @@ POLICY = "shared_policy"
 
 
 def make_config(args: Args):
-    from ray.rllib.algorithms.ppo import PPOConfig
-    from ray.rllib.connectors.env_to_module import FlattenObservations
-    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
     return (
         PPOConfig()
@@ -114,12 +121,8 @@ class Result:
 
 
 def train(args: Args) -> Result:
-    import ray
-    from ray.tune.registry import register_env
 
     torch.set_num_threads(1)
-    if __name__ != "__main__":  # imported (examples/ is no package): ship this module's functions to the workers
-        ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     if args.address:
         ray.init(address=args.address)
     else:
@@ -149,9 +152,6 @@ def pettingzoo_policy(module, env) -> Callable[[dict], dict]:
 
     Observations are flattened as the ``FlattenObservations`` connector does in the env runners.
     """
-    from ray.rllib.core.columns import Columns
-    from ray.rllib.utils.numpy import flatten_inputs_to_1d_tensor
-    from ray.rllib.utils.spaces.space_utils import get_base_struct_from_space
 
     struct = get_base_struct_from_space(env.observation_space(env.possible_agents[0]))
     dist_cls = module.get_exploration_action_dist_cls()
