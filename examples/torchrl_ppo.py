@@ -150,8 +150,8 @@ def train(args: Args) -> Result:
     loss_module.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.gae_lambda)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=args.learning_rate)
 
-    collector = Collector(env, actor, frames_per_batch=args.frames_per_batch,
-                                  total_frames=args.total_frames, device="cpu", auto_register_policy_transforms=False)
+    collector = Collector(env, actor, frames_per_batch=args.frames_per_batch, total_frames=args.total_frames,
+                          device="cpu", auto_register_policy_transforms=False)
     buffer = ReplayBuffer(storage=LazyTensorStorage(args.frames_per_batch), sampler=SamplerWithoutReplacement(),
                           batch_size=args.minibatch_size)
 
@@ -160,7 +160,7 @@ def train(args: Args) -> Result:
     for batch in collector:
         env_steps += batch.numel()
         mean_rewards.append(batch["next", "agent", "reward"].mean().item())
-        with torch.no_grad():
+        with torch.no_grad():  # GAE: bootstraps at truncations, not at terminations
             loss_module.value_estimator(batch, params=loss_module.critic_network_params,
                                         target_params=loss_module.target_critic_network_params)
         buffer.extend(batch.reshape(-1))
