@@ -13,6 +13,7 @@ from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.utils import safe_mean
 
 import commgrid
+from baselines.checkpoint import CheckpointError
 from baselines.rcl import (
     RCL,
     GridCommExtractor,
@@ -168,9 +169,9 @@ def test_save_load_round_trip(tmp_path, recurrent):
     env_id = "commgrid/CoordinatedSearchNoisyComm-v0"
     model = tiny_rcl(env_id, recurrent=recurrent)
     model.learn(256)
-    path = tmp_path / "rcl"
-    model.save(path)
-    loaded = RCL.load(tmp_path / "rcl.zip")
+    path = tmp_path / "rcl.pt"
+    assert model.save(path) == path
+    loaded = RCL.load(path)
     assert loaded.config == model.config
     assert loaded.env.num_worlds == 4 and repr(loaded.env.venv.noise) == "BitFlip(p01=0.02, p10=0.01)"
     saved, restored = parameters(model), parameters(loaded)
@@ -188,8 +189,8 @@ def test_a_model_trained_on_a_built_env_loads_without_one(tmp_path):
     venv = commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, **ENV_KWARGS)
     model = RCL(venv, seed=0, policy_kwargs=TINY, **{**ROLLOUT["ppo"], "batch_size": 64})
     model.learn(128)
-    model.save(tmp_path / "built")
-    loaded = RCL.load(tmp_path / "built.zip")
+    model.save(tmp_path / "built.pt")
+    loaded = RCL.load(tmp_path / "built.pt")
     assert loaded.env is None
     obs = comm_obs()
     np.testing.assert_array_equal(
@@ -197,11 +198,11 @@ def test_a_model_trained_on_a_built_env_loads_without_one(tmp_path):
     )
     with pytest.raises(ValueError, match="no env"):
         loaded.learn(64)
-    again = RCL.load(tmp_path / "built.zip", env=commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, **ENV_KWARGS))
+    again = RCL.load(tmp_path / "built.pt", env=commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, **ENV_KWARGS))
     again.learn(128)
     plain = PPO("MultiInputPolicy", CommVecEnv(venv), n_steps=8, batch_size=16, policy_kwargs={"net_arch": [8]})
     plain.save(tmp_path / "plain")
-    with pytest.raises(ValueError, match=r"not saved by RCL\.save"):
+    with pytest.raises(CheckpointError, match=r"plain\.zip: a zip archive \(stable-baselines3's format"):
         RCL.load(tmp_path / "plain.zip")
 
 
