@@ -6,10 +6,8 @@ observation space is a flat ``Dict`` (SB3 takes no nested ones) holding the agen
 received and, for a centralised critic, the global state seen from the agent's vantage; its action space is
 ``MultiDiscrete([5] + [2] * bits)`` (SB3 takes no Dict actions): the move, then the message bits.
 
-:class:`SupersuitVecEnv` is the minimal fix for the PettingZoo → supersuit → SB3 path: supersuit's own SB3 wrapper
-(``concat_vec_envs_v1(..., base_class="stable_baselines3")``) cannot be seeded (``PPO(seed=...)`` raises
-AttributeError: its inner ``ConcatVecEnv`` has no ``seed``) and drops truncations (SB3 then never bootstraps at a
-time limit). Build the gymnasium-base concat env and wrap it in :class:`SupersuitVecEnv` instead.
+:class:`SupersuitVecEnv` (defined in :mod:`baselines.supersuit_vecenv`, loaded from here on first use so that RCL
+never imports supersuit) is the minimal fix for the PettingZoo → supersuit → SB3 path.
 """
 
 from __future__ import annotations
@@ -22,16 +20,16 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
-from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
 from commgrid.state import vantage_plane_index
+from wrappers._checks import check_seed, positive_int
 from wrappers.routing import route
 from wrappers.vector import VectorCommChannel
 
-__all__ = ["CommVecEnv", "SupersuitVecEnv"]
+__all__ = ["CommVecEnv", "SupersuitVecEnv", "random_seed"]  # noqa: F822 (SupersuitVecEnv: module __getattr__)
 
 
-def _random_seed() -> int:
+def random_seed() -> int:
     """A fresh 32-bit seed from OS entropy (no global generator)."""
     return int(np.random.SeedSequence().generate_state(1)[0])
 
@@ -99,8 +97,7 @@ class CommVecEnv(VecEnv):
             raise TypeError(f"venv must be a wrappers.VectorCommChannel, got {type(venv).__name__}")
         if venv.num_agents < 2:
             raise ValueError(f"CommVecEnv needs at least 2 agents to communicate, got num_agents={venv.num_agents}")
-        if isinstance(symbol_bits, bool) or not isinstance(symbol_bits, int | np.integer) or symbol_bits < 1:
-            raise ValueError(f"symbol_bits must be a positive int, got {symbol_bits!r}")
+        symbol_bits = positive_int("symbol_bits", symbol_bits)
         self.venv = venv
         self.centralised_state = bool(centralised_state)
         self.no_comm = bool(no_comm)
@@ -118,8 +115,8 @@ class CommVecEnv(VecEnv):
             observation_spaces["state"] = venv.state_space
         action_space = spaces.MultiDiscrete([self.num_moves] + ([] if self.no_comm else [2] * bits))
         self._plane_index = vantage_plane_index(k)
-        self._symbol_starts = np.arange(0, bits, int(symbol_bits))
-        self.symbol_bits = int(symbol_bits)
+        self._symbol_starts = np.arange(0, bits, symbol_bits)
+        self.symbol_bits = symbol_bits
         self.symbols_delivered = 0
         self.symbols_corrupted = 0
         self.episodes_finished = 0
@@ -169,11 +166,8 @@ class CommVecEnv(VecEnv):
             >>> env.seed(7)[:2]
             [7, 8]
         """
-        if seed is None:
-            seed = _random_seed()
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-            raise TypeError(f"seed must be an int or None, got {seed!r}")
-        self._seeds = [int(seed) + slot for slot in range(self.num_envs)]
+        seed = random_seed() if check_seed("seed", seed) is None else int(seed)
+        self._seeds = [seed + slot for slot in range(self.num_envs)]
         return self._seeds
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -352,60 +346,9 @@ def _defines(env: Any, name: str) -> bool:
     return name in vars(env) or hasattr(type(env), name)
 
 
-class SupersuitVecEnv(SB3VecEnvWrapper):
-    """Supersuit's SB3 wrapper, made seedable and truncation-aware.
+def __getattr__(name: str) -> Any:
+    if name == "SupersuitVecEnv":  # supersuit loads only when its adapter is used
+        from baselines.supersuit_vecenv import SupersuitVecEnv
 
-    Wrap the output of ``supersuit.concat_vec_envs_v1(vec_env, n, base_class="gymnasium")`` (a gymnasium-style
-    vector env returning terminations and truncations). ``seed(s)`` applies ``s`` at the next reset (supersuit's own
-    wrapper raises AttributeError), and every info carries ``"TimeLimit.truncated"`` (truncated and not terminated),
-    which supersuit's own wrapper drops, so SB3 bootstraps at time limits.
-
-    Args:
-        venv: a supersuit ``ConcatVecEnv`` (``base_class="gymnasium"``).
-
-    Example:
-        >>> import supersuit
-        >>> from commgrid import HiddenGoal
-        >>> from wrappers import CommChannel, FlattenComm
-        >>> flat = FlattenComm(CommChannel(HiddenGoal(size=5), message_bits=4))
-        >>> concat = supersuit.concat_vec_envs_v1(supersuit.pettingzoo_env_to_vec_env_v1(flat), 1)
-        >>> venv = SupersuitVecEnv(concat)
-        >>> _ = venv.seed(0)
-        >>> venv.reset().shape
-        (2, 54)
-    """
-
-    def __init__(self, venv: Any) -> None:
-        if isinstance(venv, SB3VecEnvWrapper):
-            raise TypeError(
-                "SupersuitVecEnv wraps supersuit.concat_vec_envs_v1(..., base_class='gymnasium'), "
-                "not its 'stable_baselines3' output"
-            )
-        super().__init__(venv)
-        self._next_seed: int | None = None
-
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        """Seed the next reset (``None``: a fresh seed from OS entropy); returns SB3's per-env seed list."""
-        self._next_seed = _random_seed() if seed is None else int(seed)
-        return [self._next_seed + i for i in range(self.num_envs)]
-
-    def reset(self, seed: int | None = None, options: dict | None = None) -> np.ndarray:
-        """Reset with the given seed, else the one set by :meth:`seed`, else continuing the envs' generators."""
-        if seed is None:
-            seed, self._next_seed = self._next_seed, None
-        observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
-        return observations
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """Supersuit's ``get_attr``, answering ``render_mode`` (which its vector env cannot) from the wrapper."""
-        if attr_name == "render_mode":
-            return [self.render_mode] * len(list(self._get_indices(indices)))
-        return super().get_attr(attr_name, indices)
-
-    def step_wait(self) -> VecEnvStepReturn:
-        """Step, with ``dones = terminated | truncated`` and ``"TimeLimit.truncated"`` in every info."""
-        observations, rewards, terminations, truncations, infos = self.venv.step_wait()
-        terminations, truncations = np.asarray(terminations, bool), np.asarray(truncations, bool)
-        for info, time_limit in zip(infos, (truncations & ~terminations).tolist(), strict=True):
-            info["TimeLimit.truncated"] = time_limit
-        return observations, rewards, terminations | truncations, infos
+        return SupersuitVecEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
