@@ -379,3 +379,141 @@ def test_counts_finished_episodes():
     stats = training_statistics(model)
     assert stats["episodes"] == model.num_episodes >= 100 // 5 * 4 // 4
     assert 1 <= stats["ep_len_mean"] <= 5
+
+
+# -- argument checks (wrappers._checks: name first, TypeError for types, ValueError for values) --------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"algo": 3}, TypeError, "algo"),
+        ({"n_envs": "3"}, TypeError, "n_envs"),
+        ({"n_envs": 2.0}, TypeError, "n_envs"),
+        ({"num_threads": True}, TypeError, "num_threads"),
+        ({"seed": 1.5}, TypeError, "seed"),
+        ({"seed": True}, TypeError, "seed"),
+        ({"seed": "3"}, TypeError, "seed"),
+        ({"seed": -1}, ValueError, "seed"),
+        ({"seed": 2**64}, ValueError, "seed"),
+        ({"ent_coef": -0.1}, ValueError, "ent_coef"),
+        ({"ent_coef": float("nan")}, ValueError, "ent_coef"),
+        ({"message_ent_coef": float("inf")}, ValueError, "message_ent_coef"),
+        ({"message_ent_coef": "0.1"}, TypeError, "message_ent_coef"),
+        ({"policy_kwargs": {"message_entropy_weight": 1.0}}, ValueError, "message_ent_coef"),
+    ],
+)
+def test_bad_values_are_refused_with_their_names(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        RCL("commgrid/HiddenGoalComm-v0", n_envs=kwargs.pop("n_envs", 1), **kwargs)
+
+
+def test_bad_budgets_are_refused_with_their_names():
+    model = tiny_rcl(n_envs=1, batch_size=64)
+    with pytest.raises(TypeError, match="total_timesteps"):
+        model.learn(10.0)
+    with pytest.raises(ValueError, match="log_interval"):
+        model.learn(10, log_interval=0)
+
+
+def test_the_largest_seed_works():
+    model = tiny_rcl(n_envs=1, seed=2**64 - 1, batch_size=64)
+    model.learn(4)
+    assert model.num_timesteps == 4
+
+
+# -- entropy bonus: the move's and the bits' coefficients apart (issue 12.1) --------------------------------------
+
+
+def _evaluated_entropy(model):
+    """The entropy the policy hands the loss, and the move's and the bits' entropies, on a fresh batch."""
+    env = model.env
+    tensors, _ = model.policy.obs_to_tensor(env.reset())
+    actions = th.zeros(env.num_envs, env.action_space.nvec.size, dtype=th.long)
+    with th.no_grad():
+        _, _, entropy = model.policy.evaluate_actions(tensors, actions)
+    return entropy, model.policy.action_dist.group_entropies()
+
+
+@pytest.mark.parametrize(("ent_coef", "message_ent_coef"), [(0.01, 0.0), (0.0, 0.05), (0.02, 0.001)])
+def test_the_loss_entropy_weighs_the_move_and_the_bits_apart(ent_coef, message_ent_coef):
+    model = tiny_rcl(n_envs=2, ent_coef=ent_coef, message_ent_coef=message_ent_coef)
+    assert model.model.ent_coef == 1.0  # SB3 multiplies the policy's weighted entropy by 1
+    assert (model.config["ent_coef"], model.config["message_ent_coef"]) == (ent_coef, message_ent_coef)
+    entropy, (move, bits) = _evaluated_entropy(model)
+    assert bits.min() > 0.5 * 40 * np.log(2)  # an untrained policy: the bits are near fair coins
+    th.testing.assert_close(entropy, ent_coef * move + message_ent_coef * bits)
+
+
+def test_by_default_no_entropy_bonus_reaches_the_bits():
+    model = tiny_rcl(n_envs=2)
+    env = model.env
+    tensors, _ = model.policy.obs_to_tensor(env.reset())
+    actions = th.zeros(env.num_envs, env.action_space.nvec.size, dtype=th.long)
+    _, _, entropy = model.policy.evaluate_actions(tensors, actions)
+    model.policy.zero_grad()
+    entropy.sum().backward()
+    bit_logits = model.policy.action_net.weight.grad[5:]
+    move_logits = model.policy.action_net.weight.grad[:5]
+    assert bit_logits.abs().max() == 0 and move_logits.abs().max() > 0
+
+
+def test_no_comm_weighs_only_the_move():
+    model = tiny_rcl(n_envs=2, no_comm=True, message_ent_coef=0.5)
+    entropy, (move,) = _evaluated_entropy(model)
+    th.testing.assert_close(entropy, 0.01 * move)
+
+
+# -- budgets honoured exactly (issue 12.1) -------------------------------------------------------------------------
+
+
+class RolloutLengths(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.lengths = []
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.lengths.append(self.model.rollout_buffer.buffer_size)
+
+
+@pytest.mark.parametrize(("algo", "recurrent"), [("ppo", False), ("a2c", False), ("ppo", True)])
+def test_learn_trains_exactly_the_budget_with_a_short_last_rollout(algo, recurrent):
+    model = tiny_rcl("commgrid/CoordinatedSearchComm-v0", algo, recurrent)  # 4 worlds
+    n_steps = model.model.n_steps
+    lengths = RolloutLengths()
+    model.learn(4 * 5, callback=lengths)  # below one rollout: one rollout of 5 steps, not n_steps
+    assert model.num_timesteps == 20 and model.model.num_timesteps == 40
+    model.learn(4 * (n_steps + 3), callback=lengths)
+    assert model.num_timesteps == 20 + 4 * (n_steps + 3)
+    assert lengths.lengths == [5, n_steps, 3]
+    assert model.model._n_updates > 0
+
+
+def test_a_budget_below_a_step_of_every_world_is_carried_to_the_next_call():
+    model = tiny_rcl(n_envs=4)
+    assert model.learn(7).num_timesteps == 4  # 3 env-steps owed
+    assert model.learn(1).num_timesteps == 8
+    assert model.learn(2).num_timesteps == 8  # 2 owed, not yet a step of the 4 worlds
+    assert model.learn(2).num_timesteps == 12
+
+
+def test_chunked_budgets_add_up_exactly():
+    model = tiny_rcl(n_envs=16)
+    chunks = np.diff(np.ceil(2000 * np.arange(51) / 50)).astype(int)  # as Experiment splits 2000 in 50 points
+    for chunk in chunks:
+        model.learn(int(chunk))
+    assert chunks.sum() == 2000 and model.num_timesteps == 2000
+
+
+@pytest.mark.slow
+def test_an_rcl_experiment_trains_its_budget_exactly():
+    from baselines.experiment import Experiment
+
+    run = Experiment("rcl", "commgrid/HiddenGoalComm-v0", timesteps=2000, curve_points=5, env_kwargs=ENV_KWARGS,
+                     model_kwargs={"policy_kwargs": TINY})
+    curve = run.train()
+    assert run.model.num_timesteps == 2000  # 125 steps of 16 worlds; was 5 whole rollouts of 2048
+    assert [row["env_steps"] for row in curve] == [400, 800, 1200, 1600, 2000]
