@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import base64
+import json
+import pathlib
+import pickle
+import random
+import zipfile
+
 import numpy as np
 import pytest
 import torch as th
@@ -13,7 +20,7 @@ from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.utils import safe_mean
 
 import commgrid
-from baselines.checkpoint import CheckpointError
+from baselines.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from baselines.rcl import (
     RCL,
     GridCommExtractor,
@@ -517,3 +524,197 @@ def test_an_rcl_experiment_trains_its_budget_exactly():
     curve = run.train()
     assert run.model.num_timesteps == 2000  # 125 steps of 16 worlds; was 5 whole rollouts of 2048
     assert [row["env_steps"] for row in curve] == [400, 800, 1200, 1600, 2000]
+
+
+# -- checkpoints that carry data, not code (issue 14.1) ------------------------------------------------------------
+
+
+class _Touch:
+    """A pickle payload that creates a file when unpickled (what a crafted SB3 zip can do to its loader)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (pathlib.Path(self.path),))
+
+
+def _crafted_sb3_zip(path, marker):
+    payload = base64.b64encode(pickle.dumps(_Touch(marker))).decode()
+    data = {
+        "policy_class": {":type:": "<class 'type'>", ":serialized:": payload},
+        "rcl_config": {"algo": "ppo"},
+    }
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("data", json.dumps(data))
+        archive.writestr("policy.pth", b"")
+        archive.writestr("_stable_baselines3_version", "2.9.2")
+    return payload
+
+
+def test_a_stable_baselines3_zip_with_a_pickled_payload_is_refused_unread(tmp_path):
+    control, marker = tmp_path / "control", tmp_path / "marker"
+    pickle.loads(base64.b64decode(_crafted_sb3_zip(tmp_path / "evil.zip", control)))
+    assert control.exists()  # the payload does run when unpickled
+    _crafted_sb3_zip(tmp_path / "evil.zip", marker)
+    with pytest.raises(CheckpointError, match=r"evil\.zip: a zip archive.*can run code"):
+        RCL.load(tmp_path / "evil.zip")
+    assert not marker.exists()
+
+
+@pytest.fixture(scope="module")
+def saved_rcl(tmp_path_factory):
+    model = tiny_rcl("commgrid/HiddenGoalNoisyComm-v0", n_envs=2, batch_size=64)
+    model.learn(64)
+    path = tmp_path_factory.mktemp("saved") / "rcl.pt"
+    model.save(path)
+    return model, path
+
+
+def _damaged(path, tmp_path, name, change):
+    data = bytearray(path.read_bytes())
+    target = tmp_path / name
+    target.write_bytes(bytes(change(data)))
+    return target
+
+
+def _flip(data, index):
+    data[index] ^= 0x01
+    return data
+
+
+@pytest.mark.parametrize(
+    ("name", "change", "match"),
+    [
+        ("flipped_payload.pt", lambda data: _flip(data, len(data) - 40), "checksum mismatch"),
+        ("flipped_header.pt", lambda data: _flip(data, 40), "damaged|checksum"),
+        ("truncated.pt", lambda data: data[: len(data) // 2], "truncated"),
+        ("empty.pt", lambda data: b"", "not a commgrid checkpoint"),
+        ("foreign.pt", lambda data: np.random.default_rng(0).bytes(4096), "not a commgrid checkpoint"),
+    ],
+)
+def test_damaged_truncated_and_foreign_files_are_refused_naming_the_file(saved_rcl, tmp_path, name, change, match):
+    _, path = saved_rcl
+    target = _damaged(path, tmp_path, name, change)
+    with pytest.raises(CheckpointError, match=match) as error:
+        RCL.load(target)
+    assert str(target) in str(error.value)
+
+
+def test_another_kind_or_meaningless_data_is_refused_naming_the_file(tmp_path):
+    other = save_checkpoint(tmp_path / "diffcomm.pt", "DiffComm", {"config": {}}, {})
+    with pytest.raises(CheckpointError, match=r"diffcomm\.pt: a 'DiffComm' checkpoint, expected a 'RCL' one"):
+        RCL.load(other)
+    empty = save_checkpoint(tmp_path / "empty_rcl.pt", "RCL", {"format": 1}, {})
+    with pytest.raises(CheckpointError, match=r"empty_rcl\.pt: not a loadable RCL checkpoint"):
+        RCL.load(empty)
+
+
+def test_classes_load_from_fixed_tables_only(saved_rcl, tmp_path):
+    _, path = saved_rcl
+    checkpoint = load_checkpoint(path, "RCL")
+    meta = json.loads(json.dumps(checkpoint.meta))
+    assert meta["policy_kwargs"]["features_extractor_class"] == {"class": "GridCommExtractor"}
+    meta["policy_kwargs"]["features_extractor_class"] = {"class": "os.system"}
+    forged = save_checkpoint(tmp_path / "forged.pt", "RCL", meta, checkpoint.tensors)
+    with pytest.raises(CheckpointError, match=r"forged\.pt: .*unknown class 'os\.system'"):
+        RCL.load(forged)
+
+
+def test_the_checkpoint_holds_weights_optimiser_counters_and_generators(saved_rcl):
+    model, path = saved_rcl
+    loaded = RCL.load(path)
+    assert loaded.num_timesteps == model.num_timesteps == 64
+    assert loaded.num_episodes == model.num_episodes and loaded.model._n_updates == model.model._n_updates
+    saved_state, restored_state = model.policy.optimizer.state_dict(), loaded.policy.optimizer.state_dict()
+    assert saved_state["param_groups"] == restored_state["param_groups"]
+    for index, moments in saved_state["state"].items():
+        for key, value in moments.items():
+            assert th.equal(value, restored_state["state"][index][key])
+    obs = comm_obs("commgrid/HiddenGoalNoisyComm-v0")
+    for _ in range(3):  # the sampled predictions continue the saved generator
+        expected, actual = model.predict(obs)[0], loaded.predict(obs)[0]
+        for key in expected:
+            np.testing.assert_array_equal(actual[key], expected[key])
+
+
+def test_settings_that_are_not_data_cannot_be_saved(tmp_path):
+    model = tiny_rcl(n_envs=1, batch_size=64, learning_rate=lambda progress: 1e-3 * progress)
+    with pytest.raises(TypeError, match="learning_rate"):
+        model.save(tmp_path / "schedule.pt")
+    assert not (tmp_path / "schedule.pt").exists()
+
+
+def test_a_model_loads_onto_another_number_of_worlds_but_not_another_env(saved_rcl):
+    _, path = saved_rcl
+    more = RCL.load(path, env=commgrid.make_vector("commgrid/HiddenGoalNoisyComm-v0", 3, **ENV_KWARGS))
+    assert more.env.num_worlds == 3
+    more.learn(6)
+    with pytest.raises(ValueError, match="env does not fit the model"):
+        RCL.load(path, env=commgrid.make_vector("commgrid/HiddenGoalNoisyComm-v0", 2, size=6))
+
+
+# -- no global generator touched; predict samples from its own (issue 14.5) ----------------------------------------
+
+
+def _global_generators():
+    numpy_state = np.random.get_state()
+    return random.getstate(), numpy_state[1].copy(), numpy_state[2:], th.get_rng_state().clone()
+
+
+def _assert_same_generators(before, after):
+    assert before[0] == after[0]
+    np.testing.assert_array_equal(before[1], after[1])
+    assert before[2] == after[2]
+    assert th.equal(before[3], after[3])
+
+
+def test_rcl_leaves_the_global_generators_as_they_were(tmp_path):
+    random.seed(11)
+    np.random.seed(11)
+    th.manual_seed(11)
+    before = _global_generators()
+    model = tiny_rcl(n_envs=2, seed=0, batch_size=64)
+    _assert_same_generators(before, _global_generators())
+    model.learn(64)
+    _assert_same_generators(before, _global_generators())
+    obs = comm_obs()
+    model.predict(obs)
+    model.predict(obs, deterministic=True)
+    model.save(tmp_path / "rcl.pt")
+    RCL.load(tmp_path / "rcl.pt").predict(obs)
+    _assert_same_generators(before, _global_generators())
+    unseeded = tiny_rcl(n_envs=2, seed=None, batch_size=64)
+    unseeded.learn(16)
+    _assert_same_generators(before, _global_generators())
+
+
+def test_the_global_generators_do_not_change_an_rcl():
+    obs = comm_obs()
+    runs = []
+    for global_seed in (1, 2):
+        random.seed(global_seed)
+        np.random.seed(global_seed)
+        th.manual_seed(global_seed)
+        model = tiny_rcl(n_envs=2, seed=5, batch_size=64)
+        th.manual_seed(global_seed + 10)
+        model.learn(64)
+        np.random.seed(global_seed + 20)
+        runs.append((parameters(model), [model.predict(obs)[0] for _ in range(3)]))
+    (first, first_actions), (second, second_actions) = runs
+    assert all(th.equal(first[name], second[name]) for name in first)
+    for a, b in zip(first_actions, second_actions, strict=True):
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_sampled_predictions_repeat_for_a_seed_and_are_samples():
+    obs = comm_obs(worlds=8)
+    first, second, other = (tiny_rcl(n_envs=2, seed=seed, batch_size=64) for seed in (7, 7, 8))
+    modes = first.predict(obs, deterministic=True)[0]["message"]
+    calls = [[model.predict(obs)[0]["message"] for _ in range(2)] for model in (first, second, other)]
+    for a, b in zip(calls[0], calls[1], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(calls[0][0], calls[0][1])  # the generator moves on
+    assert not np.array_equal(calls[0][0], calls[2][0])
+    assert 0.3 < np.mean(calls[0][0] != modes) < 0.7  # near-fair coins: samples, not the modes
