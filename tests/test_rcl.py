@@ -10,6 +10,7 @@ import random
 import zipfile
 
 import numpy as np
+import pettingzoo
 import pytest
 import torch as th
 from gymnasium import spaces
@@ -718,3 +719,85 @@ def test_sampled_predictions_repeat_for_a_seed_and_are_samples():
     assert not np.array_equal(calls[0][0], calls[0][1])  # the generator moves on
     assert not np.array_equal(calls[0][0], calls[2][0])
     assert 0.3 < np.mean(calls[0][0] != modes) < 0.7  # near-fair coins: samples, not the modes
+
+
+# -- a trained RCL in a PettingZoo loop (issue 15.5) ---------------------------------------------------------------
+
+
+def _parallel_episodes(policy, env, seeds):
+    trace = []
+    for seed in seeds:
+        observations, _ = env.reset(seed=seed)
+        policy.reset()
+        while env.agents:
+            actions = policy.act(observations)
+            assert set(actions) == set(env.agents)
+            for agent, action in actions.items():
+                assert env.action_space(agent).contains(action)
+            trace.append({agent: (action["action"], action["message"].copy()) for agent, action in actions.items()})
+            observations, *_ = env.step(actions)
+    return trace
+
+
+def _same_trace(first, second):
+    assert len(first) == len(second)
+    for a, b in zip(first, second, strict=True):
+        assert a.keys() == b.keys()
+        for agent in a:
+            assert a[agent][0] == b[agent][0]
+            np.testing.assert_array_equal(a[agent][1], b[agent][1])
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["mlp", "lstm"])
+def trained_for_parallel(request):
+    recurrent = request.param
+    kwargs = {"size": 3, "max_cycles": 12}
+    policy_kwargs = {**(TINY_LSTM if recurrent else TINY)}
+    model = RCL("commgrid/HiddenGoalComm-v0", recurrent=recurrent, n_envs=4, seed=0, env_kwargs=kwargs,
+                policy_kwargs=policy_kwargs, n_steps=16, batch_size=64, n_epochs=2)
+    model.learn(1024)
+    return model, kwargs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("deterministic", [True, False], ids=["mode", "sampled"])
+def test_a_trained_rcl_acts_in_a_pettingzoo_parallel_loop(trained_for_parallel, deterministic):
+    model, kwargs = trained_for_parallel
+    env = pettingzoo.make("parallel", "commgrid/HiddenGoalComm-v0", **kwargs)
+    traces = []
+    for _ in range(2):
+        policy = model.policy_for_parallel(env.possible_agents, deterministic=deterministic, seed=3)
+        traces.append(_parallel_episodes(policy, env, seeds=range(4)))
+    _same_trace(*traces)  # the same env seeds and policy seed: the same actions
+    assert len(traces[0]) >= 4
+
+
+@pytest.mark.slow
+def test_the_parallel_policy_acts_as_predict_on_the_batched_face(trained_for_parallel):
+    model, kwargs = trained_for_parallel
+    env = pettingzoo.make("parallel", "commgrid/HiddenGoalComm-v0", **kwargs)
+    observations, _ = env.reset(seed=0)
+    policy = model.policy_for_parallel(env.possible_agents)
+    policy.reset()
+    batch = {key: np.stack([observations[agent][key] for agent in env.possible_agents])[None]
+             for key in ("observation", "messages")}
+    expected, _ = model.predict(batch, episode_start=np.ones(1, bool), deterministic=True)
+    actions = policy.act(observations)
+    for i, agent in enumerate(env.possible_agents):
+        assert actions[agent]["action"] == expected["action"][0, i]
+        np.testing.assert_array_equal(actions[agent]["message"], expected["message"][0, i])
+
+
+def test_the_parallel_policy_refuses_what_does_not_fit():
+    model = tiny_rcl(n_envs=1, batch_size=64)
+    with pytest.raises(ValueError, match="2 distinct names"):
+        model.policy_for_parallel(["a", "a"])
+    policy = model.policy_for_parallel()
+    obs = {"observation": np.zeros((2, 5, 5), np.float32), "messages": np.zeros(40, np.int8)}
+    with pytest.raises(ValueError, match="unknown agents"):
+        policy.act({"agent_0": obs, "agent_7": obs})
+    with pytest.raises(ValueError, match="'observation' and 'messages'"):
+        policy.act({"agent_0": {"observation": obs["observation"]}})
+    with pytest.raises(TypeError, match="seed"):
+        policy.reset(seed=1.5)
+    assert set(policy.act({"agent_1": obs})) == {"agent_1"}  # an absent agent reads zeros, gets no action
