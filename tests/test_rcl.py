@@ -96,6 +96,7 @@ RUNS = [
 NOISE = {"HiddenGoalNoisyComm": (0.1, 0.05), "CoordinatedSearchNoisyComm": (0.02, 0.01)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("env_id", "algo", "recurrent"), RUNS)
 def test_trains_on_every_comm_id_and_logs_the_metrics(env_id, algo, recurrent):
     model = tiny_rcl(env_id, algo, recurrent)
@@ -158,6 +159,7 @@ def test_recurrent_predict_carries_the_lstm_state():
         model.predict(obs, state=state, episode_start=np.zeros(6, bool))
 
 
+@pytest.mark.slow
 def test_same_seed_same_parameters_and_actions():
     obs = comm_obs()
     runs = []
@@ -508,6 +510,7 @@ def test_a_budget_below_a_step_of_every_world_is_carried_to_the_next_call():
     assert model.learn(2).num_timesteps == 12
 
 
+@pytest.mark.slow
 def test_chunked_budgets_add_up_exactly():
     model = tiny_rcl(n_envs=16)
     chunks = np.diff(np.ceil(2000 * np.arange(51) / 50)).astype(int)  # as Experiment splits 2000 in 50 points
