@@ -630,6 +630,8 @@ def test_the_checkpoint_holds_weights_optimiser_counters_and_generators(saved_rc
     loaded = RCL.load(path)
     assert loaded.num_timesteps == model.num_timesteps == 64
     assert loaded.num_episodes == model.num_episodes and loaded.model._n_updates == model.model._n_updates
+    assert list(loaded.model.ep_info_buffer) == list(model.model.ep_info_buffer) != []
+    assert list(loaded.model.ep_success_buffer) == list(model.model.ep_success_buffer)
     saved_state, restored_state = model.policy.optimizer.state_dict(), loaded.policy.optimizer.state_dict()
     assert saved_state["param_groups"] == restored_state["param_groups"]
     for index, moments in saved_state["state"].items():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections import deque
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -466,6 +467,11 @@ class RCL:
                 "n_updates": int(self.model._n_updates),
                 "episodes": int(self.num_episodes),
                 "carried_env_steps": int(self._carried_env_steps),
+                "recent_episodes": [
+                    {key: float(value) for key, value in info.items() if key in ("r", "l", "t")}
+                    for info in self.model.ep_info_buffer or ()
+                ],
+                "recent_successes": [bool(success) for success in self.model.ep_success_buffer or ()],
             },
             "randomness": self._randomness.to_json(),
         }
@@ -489,7 +495,8 @@ class RCL:
             device: torch device.
 
         Returns:
-            The RCL, with its weights, optimiser, counters and generators as saved.
+            The RCL, with its weights, optimiser, counters, generators and its last 100 training episodes' statistics
+            as saved.
 
         Raises:
             CheckpointError: (a ValueError) naming the file, for a file that is not a whole RCL checkpoint: damaged,
@@ -535,6 +542,11 @@ class RCL:
         self.model._n_updates = int(progress["n_updates"])
         self._carried_env_steps = int(progress["carried_env_steps"])
         self._saved_episodes = int(progress["episodes"])
+        window = self.model._stats_window_size
+        self.model.ep_info_buffer = deque(
+            ({"r": info["r"], "l": int(info["l"]), "t": info["t"]} for info in progress["recent_episodes"]), window
+        )
+        self.model.ep_success_buffer = deque((bool(success) for success in progress["recent_successes"]), window)
         if self.env is not None:
             self.env.episodes_finished = self._saved_episodes
             if self.config["seed"] is not None:  # new episodes, not the first ones again

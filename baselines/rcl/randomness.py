@@ -1,16 +1,17 @@
 """A private copy of the global generators SB3 draws from, swapped in around SB3's calls and out after.
 
 Stable-baselines3 draws from the global generators: weights are initialised and actions sampled from torch's default
-generator, PPO shuffles its minibatches with ``np.random``, and ``set_random_seed`` reseeds python's ``random``,
-``np.random`` and torch. :class:`PrivateRandomness` holds RCL's own states of those three generators;
-:meth:`PrivateRandomness.active` installs them for a block and, on leaving it, keeps what the block drew and puts the
-caller's global states back, so an RCL neither reads nor changes the global generators.
+generator, and PPO (and RecurrentPPO) shuffle their minibatches with ``np.random``; given a seed, its
+``set_random_seed`` also reseeds python's ``random``, ``np.random`` and torch. RCL never gives SB3 a seed (it seeds the
+env itself), so python's ``random`` is never touched, and :class:`PrivateRandomness` holds RCL's own states of the
+other two: :meth:`PrivateRandomness.active` installs them for a block and, on leaving it, keeps what the block drew and
+puts the caller's states back, so an RCL neither draws from nor changes the global generators. (Only the states are
+read and written here; nothing is drawn.)
 """
 
 from __future__ import annotations
 
 import contextlib
-import random
 from collections.abc import Iterator
 from typing import Any
 
@@ -21,26 +22,24 @@ __all__ = ["PrivateRandomness"]
 
 
 class PrivateRandomness:
-    """RCL's own python, numpy (legacy global) and torch (CPU) generator states.
+    """RCL's own numpy (the legacy global ``RandomState``) and torch (CPU default generator) states.
 
     Args:
-        seed: the seed (an int in [0, 2⁶⁴ − 1]), or None for fresh OS entropy. The three states are derived from it
+        seed: the seed (an int in [0, 2⁶⁴ − 1]), or None for fresh OS entropy. Both states are derived from it
             through ``np.random.SeedSequence``.
 
     Example:
-        >>> before = np.random.get_state()[1].copy()
-        >>> private = PrivateRandomness(0)
-        >>> with private.active():
-        ...     first = np.random.random()
+        >>> before = torch.get_rng_state()
         >>> with PrivateRandomness(0).active():
-        ...     again = np.random.random()
-        >>> first == again, bool((np.random.get_state()[1] == before).all())
+        ...     first = torch.empty(3).uniform_()  # what SB3 does when it initialises weights
+        >>> with PrivateRandomness(0).active():
+        ...     again = torch.empty(3).uniform_()
+        >>> torch.equal(first, again), torch.equal(torch.get_rng_state(), before)
         (True, True)
     """
 
     def __init__(self, seed: int | None) -> None:
-        python_seed, numpy_seed, torch_seed = np.random.SeedSequence(seed).generate_state(3, dtype=np.uint64).tolist()
-        self.python_state: Any = random.Random(python_seed).getstate()
+        numpy_seed, torch_seed = np.random.SeedSequence(seed).generate_state(2, dtype=np.uint64).tolist()
         self.numpy_state: Any = np.random.RandomState(numpy_seed % 2**32).get_state()
         self.torch_state = torch.Generator().manual_seed(torch_seed).get_state()
         self._depth = 0
@@ -55,8 +54,7 @@ class PrivateRandomness:
             finally:
                 self._depth -= 1
             return
-        saved = (random.getstate(), np.random.get_state(), torch.get_rng_state())
-        random.setstate(self.python_state)
+        saved = (np.random.get_state(), torch.get_rng_state())
         np.random.set_state(self.numpy_state)
         torch.set_rng_state(self.torch_state)
         self._depth = 1
@@ -64,23 +62,14 @@ class PrivateRandomness:
             yield
         finally:
             self._depth = 0
-            self.python_state, self.numpy_state, self.torch_state = (
-                random.getstate(),
-                np.random.get_state(),
-                torch.get_rng_state(),
-            )
-            random.setstate(saved[0])
-            np.random.set_state(saved[1])
-            torch.set_rng_state(saved[2])
+            self.numpy_state, self.torch_state = np.random.get_state(), torch.get_rng_state()
+            np.random.set_state(saved[0])
+            torch.set_rng_state(saved[1])
 
     def to_json(self) -> dict[str, Any]:
-        """The python and numpy states as JSON data (the torch state is a tensor: :attr:`torch_state`)."""
-        version, internal, gauss = self.python_state
+        """The numpy state as JSON data (the torch state is a tensor: :attr:`torch_state`)."""
         name, keys, position, has_gauss, cached = self.numpy_state
-        return {
-            "python": [version, list(internal), gauss],
-            "numpy": [name, keys.tolist(), int(position), int(has_gauss), float(cached)],
-        }
+        return {"numpy": [name, keys.tolist(), int(position), int(has_gauss), float(cached)]}
 
     def load(self, data: dict[str, Any], torch_state: torch.Tensor) -> None:
         """Restore states saved by :meth:`to_json` and :attr:`torch_state`.
@@ -89,13 +78,10 @@ class PrivateRandomness:
             ValueError: for data that is not such a state.
         """
         try:
-            version, internal, gauss = data["python"]
             name, keys, position, has_gauss, cached = data["numpy"]
-            python_state = (int(version), tuple(int(value) for value in internal), gauss)
             numpy_state = (str(name), np.asarray(keys, dtype=np.uint32), int(position), int(has_gauss), float(cached))
-            random.Random().setstate(python_state)
             np.random.RandomState().set_state(numpy_state)
             torch.Generator().set_state(torch_state)
         except (KeyError, TypeError, ValueError, RuntimeError) as error:
             raise ValueError(f"not a saved generator state ({type(error).__name__}: {error})") from None
-        self.python_state, self.numpy_state, self.torch_state = python_state, numpy_state, torch_state.clone()
+        self.numpy_state, self.torch_state = numpy_state, torch_state.clone()
