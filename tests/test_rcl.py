@@ -179,7 +179,7 @@ def test_save_load_round_trip(tmp_path, recurrent):
     env_id = "commgrid/CoordinatedSearchNoisyComm-v0"
     model = tiny_rcl(env_id, recurrent=recurrent)
     model.learn(256)
-    path = tmp_path / "rcl.pt"
+    path = tmp_path / "new" / "rcl.pt"
     assert model.save(path) == path
     loaded = RCL.load(path)
     assert loaded.config == model.config

@@ -434,8 +434,8 @@ class RCL:
         """Save weights, optimiser, settings, counters and generator states as a commgrid checkpoint.
 
         The file (:func:`baselines.checkpoint.save_checkpoint`, written atomically) holds JSON data and tensors only,
-        sealed by a checksum; it is written to ``path`` exactly (no suffix is added). Env state is not saved: a loaded
-        model's training starts new episodes.
+        sealed by a checksum; it is written to ``path`` exactly (no suffix is added; missing folders are made). Env
+        state is not saved: a loaded model's training starts new episodes.
 
         Args:
             path: the file.
@@ -481,6 +481,7 @@ class RCL:
             "torch_random": self._randomness.torch_state,
             "predict_generator": self._predict_generator.get_state(),
         }
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         return save_checkpoint(path, CHECKPOINT_KIND, meta, tensors)
 
     @classmethod
