@@ -172,6 +172,9 @@ class RCL:
         **algo_kwargs: Any,
     ) -> None:
         _algo_class(algo, recurrent)
+        clash = sorted(set(_ENTROPY_WEIGHTS) & set(policy_kwargs or {}))
+        if clash:
+            raise ValueError(f"policy_kwargs may not set {clash}: RCL sets them from ent_coef and message_ent_coef")
         self.config = {
             "algo": algo,
             "recurrent": bool(recurrent),
@@ -187,10 +190,6 @@ class RCL:
         }
         self.env: CommVecEnv | None = _build_env(env, self.config)
         self.config.update(num_agents=self.env.num_agents, message_bits=self.env.message_bits)
-        for name in ("ent_coef", *_ENTROPY_WEIGHTS):
-            source = algo_kwargs if name == "ent_coef" else policy_kwargs or {}
-            if name in source:
-                raise ValueError(f"{name} is set by RCL's ent_coef and message_ent_coef arguments, got {name}=...")
         algo_settings = {**_default_algo_kwargs(algo), **algo_kwargs}
         if algo == "ppo" and "batch_size" not in algo_settings:
             rollout = algo_settings["n_steps"] * self.env.num_envs
