@@ -368,7 +368,8 @@ class RCL:
                 raise ValueError(f"episode_start must have shape ({worlds},), got {episode_start.shape}")
             episode_start = np.repeat(episode_start, k)
         distribution = self.policy.action_dist
-        with self._randomness.active(), torch_threads(self.config["num_threads"]):
+        # SB3's predict draws nothing but the sampled actions, which come from ``generator``: no swap needed
+        with torch_threads(self.config["num_threads"]):
             distribution.generator = generator
             try:
                 actions, state = self.model.predict(slot_obs, state, episode_start, deterministic)
