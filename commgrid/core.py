@@ -15,75 +15,101 @@ a handful of gathers instead of dozens of array operations. Tests hold the tabul
 
 from __future__ import annotations
 
-import functools
-import numbers
+import collections
+import dataclasses
+import os
+import weakref
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any
 
 import numpy as np
+
+from wrappers._checks import check_choice, check_int, check_real
+from wrappers.routing import sender_index
 
 __all__ = [
     "ACTION_NAMES",
     "MOVES",
+    "NUM_ACTIONS",
+    "OBS_DTYPES",
+    "REWARD_FIELDS",
     "GridWorld",
     "JointMoves",
     "RewardConfig",
     "StepResult",
     "apply_moves",
+    "available_memory",
+    "check_cells",
+    "check_memory",
+    "check_obs_dtype",
+    "distinct_cells",
     "joint_moves",
+    "joint_table_entries",
     "make_world",
     "move_codes",
     "move_table",
     "padded_cells",
+    "read_only",
     "relative_rewards",
     "sender_index",
     "step_rewards",
+    "team_reward",
+    "validate_layout",
 ]
 
+
+def read_only(values: Any, dtype: Any = np.int64) -> np.ndarray:
+    """``values`` as a new read-only array of ``dtype``: the one way the package freezes its constant tables.
+
+    Example:
+        >>> read_only([1, 2]).flags.writeable
+        False
+    """
+    array = np.array(values, dtype=dtype)
+    array.setflags(write=False)
+    return array
+
+
 ACTION_NAMES = ("stay", "north", "east", "south", "west")
-MOVES = np.array([[0, 0], [-1, 0], [0, 1], [1, 0], [0, -1]], dtype=np.int64)
-MOVES.setflags(write=False)
+MOVES = read_only([[0, 0], [-1, 0], [0, 1], [1, 0], [0, -1]])
+"""``MOVES[a]`` is the (row, col) step of action ``a`` (read-only)."""
 NUM_ACTIONS = len(MOVES)
 # a move code packs (cell, action, moved) as (padded cell * 5 + action) * 2 + moved, see move_codes
 _CODES_PER_CELL = 2 * NUM_ACTIONS
+OBS_DTYPES = ("float32", "uint8", "bool")
+"""The observation dtypes a task can be built with (``obs_dtype``); the planes hold 0 and 1 in each."""
 
 
-def sender_index(num_agents: int) -> np.ndarray:
-    """Return the (K, K-1) table whose row ``j`` lists every agent but ``j``, in agent order.
+# ---------------------------------------------------------------------------------------------------------------
+# tables shared by every world: built once per key, held while any world uses them
+# ---------------------------------------------------------------------------------------------------------------
+_SHARED: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
+_RECENT: collections.deque = collections.deque(maxlen=4)  # keeps the last few alive for short-lived envs
 
-    Args:
-        num_agents: K, the number of agents.
 
-    Example:
-        >>> sender_index(3).tolist()
-        [[1, 2], [0, 2], [0, 1]]
+def _shared(key: tuple, build: Callable[[], Any]) -> Any:
+    """The table of ``key``: built by ``build()`` once and shared by every world that holds it.
+
+    Worlds keep a reference, so every world of one setting uses the same object, and a table that no world uses
+    (and that is not among the last few built) is freed: tables never pile up per world.
     """
-    order = np.arange(num_agents)
-    return np.stack([np.delete(order, j) for j in range(num_agents)]).reshape(num_agents, num_agents - 1)
+    table = _SHARED.get(key)
+    if table is None:
+        table = build()
+        _SHARED[key] = table
+        _RECENT.append(table)
+    return table
 
 
-def check_int(name: str, value: object, minimum: int) -> int:
-    """Return ``value`` as an int, raising TypeError/ValueError that name it when it is not an int ≥ ``minimum``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an int, got {value!r} of type {type(value).__name__}")
-    if value < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
-    return int(value)
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
 
 
-def check_real(name: str, value: object) -> float:
-    """Return ``value`` as a finite float, raising TypeError/ValueError that name it otherwise."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {value!r} of type {type(value).__name__}")
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return float(value)
-
-
-@functools.lru_cache(maxsize=16)
 def move_table(size: int) -> np.ndarray:
-    """Return the read-only (size², 5) table of the cell each action leads to; a move off the grid stays put.
+    """Return the shared read-only (size², 5) table of the cell each action leads to; a move off the grid stays put.
 
     Args:
         size: the side of the square grid.
@@ -92,20 +118,25 @@ def move_table(size: int) -> np.ndarray:
         >>> move_table(3)[0].tolist()  # from the top-left corner: stay, north, east, south, west
         [0, 0, 1, 3, 0]
     """
+    return _shared(("moves", size), lambda: _build_move_table(size))
+
+
+def _build_move_table(size: int) -> np.ndarray:
     rows, cols = np.divmod(np.arange(size * size), size)
     target_rows = rows[:, None] + MOVES[:, 0]
     target_cols = cols[:, None] + MOVES[:, 1]
     on_grid = (target_rows >= 0) & (target_rows < size) & (target_cols >= 0) & (target_cols < size)
-    table = np.where(on_grid, target_rows * size + target_cols, np.arange(size * size)[:, None])
-    table.setflags(write=False)
-    return table
+    return _frozen(np.where(on_grid, target_rows * size + target_cols, np.arange(size * size)[:, None]))
 
 
 def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """Move agents one at a time in agent order; a move off the grid or onto an occupied cell is blocked.
 
     This is the one statement of the movement rule: :class:`GridWorld` calls it, or a table tabulated from it
-    (:func:`joint_moves`), and the oracle simulates with it. Inputs are not validated.
+    (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path (:meth:`GridWorld.step_one`)
+    is tested equal to it. It is vectorised over worlds with a loop over the K agents: agent ``i``'s target is
+    checked against every agent's cell at its turn (those before ``i`` where they went, those after where they are;
+    its own cell only when it does not move). Inputs are not validated.
 
     Args:
         moves: the (cells, 5) table of :func:`move_table`.
@@ -119,19 +150,16 @@ def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.n
         >>> apply_moves(move_table(3), np.array([[0, 1]]), np.array([[2, 2]])).tolist()  # agent 0 is blocked by 1
         [[0, 2]]
     """
-    targets = moves[pos, actions]
+    targets = moves.reshape(-1).take(pos * NUM_ACTIONS + actions)
     moved = pos.copy()
-    num_agents = pos.shape[1]
-    for i in range(num_agents):
-        others = moved[:, np.arange(num_agents) != i]  # agents before i where they went, after i where they are
-        free = (targets[:, i] != pos[:, i]) & (targets[:, i, None] != others).all(axis=1)
-        moved[:, i] = np.where(free, targets[:, i], pos[:, i])
+    for i in range(pos.shape[1]):
+        target = targets[:, i]
+        np.copyto(moved[:, i], target, where=(moved != target[:, None]).all(axis=1))
     return moved
 
 
-@functools.lru_cache(maxsize=16)
 def padded_cells(size: int) -> np.ndarray:
-    """Return each cell's index on a grid of row stride ``2 * size - 1`` (read-only, (size²,) int64).
+    """Return each cell's index on a grid of row stride ``2 * size - 1`` (shared, read-only, (size²,) int64).
 
     The difference of two padded cells identifies their (Δrow, Δcol) uniquely, since |Δcol| < size; the reward
     table (:func:`relative_rewards`) is indexed by it.
@@ -140,10 +168,8 @@ def padded_cells(size: int) -> np.ndarray:
         >>> padded_cells(3).tolist()
         [0, 1, 2, 5, 6, 7, 10, 11, 12]
     """
-    rows, cols = np.divmod(np.arange(size * size), size)
-    padded = rows * (2 * size - 1) + cols
-    padded.setflags(write=False)
-    return padded
+    cells = np.arange(size * size)
+    return _shared(("padded", size), lambda: _frozen(cells // size * (size - 1) + cells))
 
 
 def move_codes(size: int, pos: np.ndarray, actions: np.ndarray, moved: np.ndarray) -> np.ndarray:
@@ -191,9 +217,8 @@ def step_rewards(
     return np.where(moved, move, np.where(actions == 0, stay, rewards.blocked_penalty)).astype(np.float32)
 
 
-@functools.lru_cache(maxsize=16)
 def relative_rewards(size: int, rewards: RewardConfig) -> np.ndarray:
-    """Tabulate :func:`step_rewards` by move code relative to the goal (read-only float32).
+    """Tabulate :func:`step_rewards` by move code relative to the goal (shared, read-only float32).
 
     The reward of an agent with move code ``c`` (:func:`move_codes`) whose goal has padded cell ``g`` is
     ``table[c - 10 * g + 10 * (size - 1) * 2 * size]``: the entry of its (Δrow, Δcol) to the goal, action and
@@ -209,6 +234,10 @@ def relative_rewards(size: int, rewards: RewardConfig) -> np.ndarray:
         >>> table[code - 10 * goal + 10 * 2 * 2 * 3].astype(float).round(2).tolist()  # east from the centre to a corner
         [-0.1]
     """
+    return _shared(("rewards", size, rewards), lambda: _build_relative_rewards(size, rewards))
+
+
+def _build_relative_rewards(size: int, rewards: RewardConfig) -> np.ndarray:
     span = 2 * size - 1
     delta_row, delta_col, action, moved = np.meshgrid(
         np.arange(span) - (size - 1), np.arange(span) - (size - 1), np.arange(NUM_ACTIONS), [False, True],
@@ -216,16 +245,106 @@ def relative_rewards(size: int, rewards: RewardConfig) -> np.ndarray:
     )
     d_before = np.abs(delta_row) + np.abs(delta_col)
     d_after = np.abs(delta_row + moved * MOVES[action, 0]) + np.abs(delta_col + moved * MOVES[action, 1])
-    table = step_rewards(rewards, action, moved, d_before, d_after).reshape(-1)
-    table.setflags(write=False)
-    return table
+    return _frozen(step_rewards(rewards, action, moved, d_before, d_after).reshape(-1))
 
 
-class JointMoves(NamedTuple):
+class _ScalarTables:
+    """The move and reward tables as Python lists, read by the single-world path (:meth:`GridWorld.step_one`)."""
+
+    __slots__ = ("__weakref__", "code_base", "moves", "rewards")
+
+    def __init__(self, size: int, rewards: RewardConfig) -> None:
+        self.moves = move_table(size).reshape(-1).tolist()
+        self.code_base = (padded_cells(size) * _CODES_PER_CELL).tolist()  # the move code of staying, unmoved
+        self.rewards = relative_rewards(size, rewards).tolist()
+
+
+def _scalar_tables(size: int, rewards: RewardConfig) -> _ScalarTables:
+    return _shared(("scalar", size, rewards), lambda: _ScalarTables(size, rewards))
+
+
+def validate_layout(size: int, pos: Any, goal: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Check a batch of positions and goals and return them as int64 arrays: the one layout check.
+
+    Args:
+        size: side of the square grid (at least 1).
+        pos: integer cells ``(..., K)``, distinct along the last axis.
+        goal: integer cells of the same shape, distinct along the last axis.
+
+    Returns:
+        ``(pos, goal)`` as int64 arrays.
+
+    Raises:
+        TypeError: if ``size`` is not an int or the cells are not integers.
+        ValueError: if the shapes differ, a cell is outside ``[0, size**2)`` or two agents share a position or a goal.
+
+    Example:
+        >>> validate_layout(3, [0, 4], [8, 2])[0].dtype
+        dtype('int64')
+    """
+    size = check_int("size", size, minimum=1)
+    pos = check_cells("pos", pos, size)
+    goal = check_cells("goal", goal, size)
+    if pos.shape != goal.shape:
+        raise ValueError(f"pos and goal must have the same shape, got {pos.shape} and {goal.shape}")
+    return pos, goal
+
+
+def check_cells(name: str, cells: Any, size: int) -> np.ndarray:
+    """``cells`` as int64 cell indices of a ``size`` grid, distinct along the last axis (TypeError/ValueError naming
+    ``name`` otherwise)."""
+    array = np.asarray(cells)
+    if array.dtype == bool or not np.issubdtype(array.dtype, np.integer):
+        raise TypeError(f"{name} must hold integer cell indices, got dtype {array.dtype}")
+    if array.ndim == 0:
+        raise ValueError(f"{name} must have an agent axis (..., K), got a scalar")
+    outside = (array < 0) | (array >= size * size)
+    if outside.any():
+        raise ValueError(f"{name} must hold cells in [0, {size * size}) for size {size}, got {array[outside][0]}")
+    ordered = np.sort(array, axis=-1)
+    repeated = ordered[..., 1:] == ordered[..., :-1]
+    if repeated.any():
+        raise ValueError(f"{name} must be distinct within a world, got cell {ordered[..., 1:][repeated][0]} twice")
+    return array.astype(np.int64)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the machine can still give (``MemAvailable`` on Linux, else physical memory), or None."""
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(what: str, nbytes: int) -> None:
+    """Refuse at once, with the estimate, a setting that would need more memory than the machine has.
+
+    Raises:
+        ValueError: if ``nbytes`` exceeds :func:`available_memory`.
+
+    Example:
+        >>> check_memory("a tiny world", 1000)
+    """
+    available = available_memory()
+    if available is not None and nbytes > available:
+        raise ValueError(
+            f"{what} would need about {nbytes / 2**30:.1f} GiB of memory, but only {available / 2**30:.1f} GiB "
+            f"is available; use a smaller grid or fewer worlds"
+        )
+
+
+class JointMoves:
     """:func:`apply_moves` tabulated over every joint position and joint action of K agents on one grid.
 
     A joint position ``p`` (the K cells as digits in base size², agent 0 most significant) and a joint action ``a``
-    (the K actions in base 5) index the entry ``p * 5**K + a``.
+    (the K actions in base 5) index the entry ``p * 5**K + a``. Iterating yields the three arrays.
 
     Args:
         outcome: (P·A, 1 + 2K) int64; per entry the next joint position times ``5**K`` (the row of the next step),
@@ -234,9 +353,15 @@ class JointMoves(NamedTuple):
         action_weights: (K,) int64, a joint action is ``actions @ action_weights``.
     """
 
-    outcome: np.ndarray
-    cell_weights: np.ndarray
-    action_weights: np.ndarray
+    __slots__ = ("__weakref__", "action_weights", "cell_weights", "outcome")
+
+    def __init__(self, outcome: np.ndarray, cell_weights: np.ndarray, action_weights: np.ndarray) -> None:
+        self.outcome = outcome
+        self.cell_weights = cell_weights
+        self.action_weights = action_weights
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        return iter((self.outcome, self.cell_weights, self.action_weights))
 
     @property
     def num_joint_actions(self) -> int:
@@ -259,11 +384,21 @@ class JointMoves(NamedTuple):
         return self.outcome[:, 1 + len(self.cell_weights) :]
 
 
-@functools.lru_cache(maxsize=4)
+def joint_table_entries(size: int, num_agents: int) -> int:
+    """The number of entries of :func:`joint_moves`'s table, ``size**(2K) * 5**K``.
+
+    Example:
+        >>> joint_table_entries(10, 2)
+        250000
+    """
+    return (size * size * NUM_ACTIONS) ** num_agents
+
+
 def joint_moves(size: int, num_agents: int) -> JointMoves:
     """Tabulate :func:`apply_moves` for ``num_agents`` on a ``size`` × ``size`` grid (shared, read-only arrays).
 
-    There are ``size**(2K) * 5**K`` entries; the table pays off when that is small (10×10 and 2 agents: 250,000).
+    There are :func:`joint_table_entries` entries; the table pays off when that is small (10×10 and 2 agents:
+    250,000). One table per (size, K) is shared by every world (see :func:`_shared`).
 
     Args:
         size: the side of the grid.
@@ -275,6 +410,10 @@ def joint_moves(size: int, num_agents: int) -> JointMoves:
         >>> table.next_pos[entry].tolist()
         [0, 2]
     """
+    return _shared(("joint", size, num_agents), lambda: _build_joint_moves(size, num_agents))
+
+
+def _build_joint_moves(size: int, num_agents: int) -> JointMoves:
     cells, actions = size * size, NUM_ACTIONS**num_agents
     cell_weights = cells ** np.arange(num_agents - 1, -1, -1)
     action_weights = NUM_ACTIONS ** np.arange(num_agents - 1, -1, -1)
@@ -283,10 +422,7 @@ def joint_moves(size: int, num_agents: int) -> JointMoves:
     next_pos = apply_moves(move_table(size), pos, joint_actions)
     codes = move_codes(size, pos, joint_actions, next_pos != pos)
     outcome = np.concatenate([(next_pos @ cell_weights * actions)[:, None], next_pos, codes], axis=1)
-    table = JointMoves(outcome, cell_weights, action_weights)
-    for array in table:
-        array.setflags(write=False)
-    return table
+    return JointMoves(*(_frozen(array) for array in (outcome, cell_weights, action_weights)))
 
 
 @dataclass(frozen=True)
@@ -312,8 +448,12 @@ class RewardConfig:
     goal_reward: float = 0.0
 
     def __post_init__(self) -> None:
-        for field in ("idle_penalty", "blocked_penalty", "move_penalty", "progress_bonus", "goal_reward"):
-            check_real(field, getattr(self, field))
+        for field in dataclasses.fields(self):
+            object.__setattr__(self, field.name, check_real(field.name, getattr(self, field.name)))
+
+
+REWARD_FIELDS = tuple(field.name for field in dataclasses.fields(RewardConfig))
+"""The names of the reward constants, in order: the envs take them as keyword arguments."""
 
 
 class StepResult:
@@ -359,7 +499,34 @@ class StepResult:
         return (self.actions != 0) & ~self.moved
 
 
-_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table")
+def team_reward(agent_rewards: list[float]) -> float:
+    """Σ_i r_i as the batched path computes it: summed in float64 in agent order, then rounded to float32.
+
+    Example:
+        >>> team_reward([-0.30000001192092896, -0.4000000059604645])
+        -0.699999988079071
+    """
+    return float(np.float32(sum(agent_rewards)))
+
+
+def check_obs_dtype(obs_dtype: Any) -> np.dtype:
+    """``obs_dtype`` (a name of :data:`OBS_DTYPES` or the numpy type) as a numpy dtype.
+
+    Example:
+        >>> check_obs_dtype("uint8"), check_obs_dtype(np.bool_)
+        (dtype('uint8'), dtype('bool'))
+    """
+    if (isinstance(obs_dtype, type) and issubclass(obs_dtype, np.generic)) or isinstance(obs_dtype, np.dtype):
+        obs_dtype = np.dtype(obs_dtype).name
+    return np.dtype(check_choice("obs_dtype", obs_dtype, OBS_DTYPES))
+
+
+_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table", "move_table", "_code_base")
+
+
+class _SingleWorld:
+    """The state of a one-world :class:`GridWorld` as Python lists, for :meth:`GridWorld.step_one` (plain attributes:
+    ``pos``, ``goal``, ``offsets``, ``steps`` and the tables, plus what the task adds)."""
 
 
 class GridWorld(ABC):
@@ -372,9 +539,12 @@ class GridWorld(ABC):
         max_cycles: steps after which an episode truncates (≥ 1).
         rewards: the reward constants.
         shared_reward: every agent receives the team sum Σ r_i when True, its own r_i otherwise.
+        obs_dtype: the dtype of the observation planes (and of :meth:`state`): "float32" (default), "uint8" or
+            "bool"; the planes hold 0 and 1 in each.
 
-    Subclasses set :attr:`num_planes` and implement :meth:`_write_reset_obs` and :meth:`_write_step_obs`, writing only
-    the observation cells that change into :attr:`obs`, shaped (B, K, C, size, size) float32.
+    Subclasses set :attr:`num_planes` and implement :meth:`_obs_entries` (the full observation of some worlds as
+    sparse entries), :meth:`_on_place`, :meth:`_write_step_obs` and :meth:`_write_step_obs_one`, writing only the
+    observation cells that change into :attr:`obs`, shaped (B, K, C, size, size).
     """
 
     min_agents: int = 1
@@ -389,16 +559,17 @@ class GridWorld(ABC):
         max_cycles: int = 256,
         rewards: RewardConfig | None = None,
         shared_reward: bool = True,
+        obs_dtype: Any = "float32",
     ) -> None:
-        self.num_worlds = check_int("num_worlds", num_worlds, 1)
-        self.size = check_int("size", size, 2)
-        self.num_agents = check_int("num_agents", num_agents, self.min_agents)
+        self.num_worlds = check_int("num_worlds", num_worlds, minimum=1)
+        self.size = check_int("size", size, minimum=2)
+        self.num_agents = check_int("num_agents", num_agents, minimum=self.min_agents)
         if 2 * self.num_agents > self.size**2:
             raise ValueError(
                 f"num_agents={num_agents} needs {2 * num_agents} distinct start and goal cells, "
                 f"but a {size}x{size} grid has only {size * size}"
             )
-        self.max_cycles = check_int("max_cycles", max_cycles, 1)
+        self.max_cycles = check_int("max_cycles", max_cycles, minimum=1)
         if rewards is None:
             rewards = RewardConfig()
         if not isinstance(rewards, RewardConfig):
@@ -407,15 +578,16 @@ class GridWorld(ABC):
         if not isinstance(shared_reward, bool | np.bool_):
             raise TypeError(f"shared_reward must be a bool, got {shared_reward!r}")
         self.shared_reward = bool(shared_reward)
-
+        self.obs_dtype = check_obs_dtype(obs_dtype)
         n_cells = self.size**2
-        self.move_table = move_table(self.size)
-
         b, k = self.num_worlds, self.num_agents
+        self._uses_joint_table = joint_table_entries(self.size, k) <= self.joint_table_limit
+        check_memory(f"{type(self).__name__}(num_worlds={b}, size={self.size}, num_agents={k})", self.memory_estimate())
+
         self.pos = np.zeros((b, k), dtype=np.int64)
         self.goal = np.zeros((b, k), dtype=np.int64)
         self.steps = np.zeros(b, dtype=np.int64)
-        self.obs = np.zeros((b, k, self.num_planes, self.size, self.size), dtype=np.float32)
+        self.obs = np.zeros((b, k, self.num_planes, self.size, self.size), dtype=self.obs_dtype)
         self._plane_size = n_cells
         self._world_offset = np.arange(b)[:, None] * (k * self.num_planes * n_cells)
         self._observer_offset = (np.arange(k) * (self.num_planes * n_cells))[:, None]
@@ -423,15 +595,26 @@ class GridWorld(ABC):
         # per (world, agent): what turns a move code into the index of the reward table (see relative_rewards)
         self._goal_offset = np.zeros((b, k), dtype=np.int64)
         # the joint-move table's row of every world's current and goal positions (when the table is used)
-        self._uses_joint_table = n_cells**k * NUM_ACTIONS**k <= self.joint_table_limit
         self._row = np.zeros(b, dtype=np.int64)
         self._goal_row = np.zeros(b, dtype=np.int64)
         # numpy takes 0-d array operands faster than Python scalars; in-place ufuncs on their own input are slower
         # than fresh arrays, so the hot path rebinds its state arrays
         self._one = np.array(1)
         self._max_cycles = np.array(self.max_cycles)
-        self._ones = np.ones(k, dtype=np.float32)
+        self._scalar: _SingleWorld | None = None  # the lists of step_one, while it is the path in use
         self._make_views()
+
+    def memory_estimate(self) -> int:
+        """Bytes this world set needs: its observation buffers, per-world state and the shared tables it uses."""
+        b, k, cells = self.num_worlds, self.num_agents, self.size**2
+        offsets = (2 * self.size - 1) ** 2
+        per_world = k * self.num_planes * cells * self.obs_dtype.itemsize + 8 * (6 * k + 8 * k * k + 4)
+        shared = cells * 8 * (NUM_ACTIONS + 2) + offsets * (_CODES_PER_CELL * 4 + 8)
+        if self._uses_joint_table:
+            shared += joint_table_entries(self.size, k) * 8 * (4 * k + 2)  # the table and its build's temporaries
+        if b == 1:
+            shared += cells * NUM_ACTIONS * 40 + offsets * _CODES_PER_CELL * 32  # step_one's lists
+        return b * per_world + shared
 
     def _make_views(self) -> None:
         """Flat views of the state arrays, written through in the hot paths, and the shared tables; rebuilt after
@@ -439,15 +622,19 @@ class GridWorld(ABC):
         self._obs_flat = self.obs.reshape(-1)
         self._joint = joint_moves(self.size, self.num_agents) if self._uses_joint_table else None
         self._reward_table = relative_rewards(self.size, self.rewards)
+        self.move_table = move_table(self.size)
+        self._code_base = padded_cells(self.size) * _CODES_PER_CELL  # the move code of staying, unmoved
 
     def __getstate__(self) -> dict:
-        # pickling a view stores a copy, which would detach it from its array, and the move table is shared and
+        # pickling a view stores a copy, which would detach it from its array, and the tables are shared and
         # large: drop them, rebuild on load
         return {key: value for key, value in self.__dict__.items() if key not in _REBUILT_ON_LOAD}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._make_views()
+        if self._scalar is not None:
+            self._scalar.tables = _scalar_tables(self.size, self.rewards)
 
     @property
     @abstractmethod
@@ -455,12 +642,29 @@ class GridWorld(ABC):
         """C, the number of observation planes per agent."""
 
     @abstractmethod
-    def _write_reset_obs(self, worlds: np.ndarray) -> None:
-        """Write the full observation of the freshly reset ``worlds`` (their planes are already zero)."""
+    def _obs_entries(self, worlds: np.ndarray) -> tuple[np.ndarray, np.ndarray | int]:
+        """The observation of ``worlds`` as sparse entries, computed from :attr:`pos` and :attr:`goal`.
+
+        Returns:
+            ``(index, values)``: flat indices into :attr:`obs` (W, ...) of every entry that may be non-zero, and
+            their values (broadcastable); every other entry of those worlds is zero.
+        """
+
+    @abstractmethod
+    def _on_place(self, worlds: np.ndarray) -> None:
+        """Update what the task keeps per episode for the freshly placed ``worlds``."""
 
     @abstractmethod
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        """Update the observation cells that the step from ``prev_pos`` to :attr:`pos` changed."""
+        """Update the observation cells that the step from ``prev_pos`` to :attr:`pos` changed (every world)."""
+
+    @abstractmethod
+    def _write_step_obs_one(self, prev: list[int], pos: list[int], world: _SingleWorld) -> None:
+        """The same for the one world of :meth:`step_one`, from its cells before and after as lists."""
+
+    @abstractmethod
+    def _single_world_state(self, world: _SingleWorld) -> None:
+        """Add the task's per-episode lists to ``world`` (the state :meth:`step_one` reads)."""
 
     def obs_index(self, plane: np.ndarray, cell: np.ndarray, worlds: np.ndarray | None = None) -> np.ndarray:
         """Flat indices into :attr:`obs` of (world, observer, plane, cell), broadcast as (W, K, ...).
@@ -476,7 +680,9 @@ class GridWorld(ABC):
     def reset(self, rng: np.random.Generator, worlds: np.ndarray | None = None) -> None:
         """Draw new starts and goals for ``worlds`` (all when None) from ``rng`` and write their observations.
 
-        Starts are distinct; goals are distinct and on no start cell.
+        Starts are distinct; goals are distinct and on no start cell: the 2K cells are uniform over the distinct
+        tuples, drawn in O(K) per world (rejection of the rare draws with a repeated cell) unless the grid is so
+        crowded that repeats are common, where a random order of all cells is used.
 
         Args:
             rng: the generator to draw from.
@@ -484,11 +690,10 @@ class GridWorld(ABC):
         """
         if worlds is None:
             worlds = np.arange(self.num_worlds)
-        k = self.num_agents
-        cells = rng.random((len(worlds), self.size**2)).argsort(axis=1)[:, : 2 * k]
-        self._place(cells[:, :k], cells[:, k:], worlds)
+        cells = distinct_cells(rng, len(worlds), self.size**2, 2 * self.num_agents)
+        self._place(cells[:, : self.num_agents], cells[:, self.num_agents :], worlds)
 
-    def place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray | None = None) -> None:
+    def place(self, pos: Any, goal: Any, worlds: np.ndarray | None = None) -> None:
         """Start ``worlds`` (all when None) from given cells: for scripted scenarios and tests.
 
         Args:
@@ -505,29 +710,31 @@ class GridWorld(ABC):
         """
         if worlds is None:
             worlds = np.arange(self.num_worlds)
-        pos, goal = np.asarray(pos), np.asarray(goal)
+        pos, goal = validate_layout(self.size, pos, goal)
         shape = (len(worlds), self.num_agents)
-        for name, cells in (("pos", pos), ("goal", goal)):
-            if cells.shape != shape or cells.dtype.kind not in "iu":
-                raise ValueError(f"{name} must be integer cells shaped {shape}, got {cells.dtype} {cells.shape}")
-            if cells.min() < 0 or cells.max() >= self.size**2:
-                raise ValueError(f"{name} cells must be in [0, {self.size**2}), got {cells.tolist()}")
-            if (np.sort(cells, axis=1)[:, 1:] == np.sort(cells, axis=1)[:, :-1]).any():
-                raise ValueError(f"{name} cells must be distinct within a world, got {cells.tolist()}")
-        self._place(pos.astype(np.int64), goal.astype(np.int64), worlds)
+        if pos.shape != shape:
+            raise ValueError(f"pos and goal must be integer cells shaped {shape}, got {pos.shape}")
+        self._place(pos, goal, worlds)
 
     def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray) -> None:
+        # write only what changes: clear the entries the old episode set, then set the new episode's
+        old_index, _ = self._obs_entries(worlds)
+        self._obs_flat[old_index] = 0
         self.pos[worlds] = pos
         self.goal[worlds] = goal
         self.steps[worlds] = 0
         # a move code plus this offset is the reward-table entry of the agent's offset from its goal
         self._goal_offset[worlds] = _CODES_PER_CELL * ((self.size - 1) * 2 * self.size - padded_cells(self.size)[goal])
+        if self._scalar is not None:
+            self._scalar = None
+            self._after_single_world_steps()
         if self._joint is not None:
             row_weights = self._joint.cell_weights * self._joint.num_joint_actions
             self._row[worlds] = pos @ row_weights
             self._goal_row[worlds] = goal @ row_weights
-        self.obs[worlds] = 0.0
-        self._write_reset_obs(worlds)
+        self._on_place(worlds)
+        index, values = self._obs_entries(worlds)
+        self._obs_flat[index] = values
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Move every agent in agent order, then score, terminate and truncate.
@@ -538,6 +745,9 @@ class GridWorld(ABC):
         Returns:
             The step's rewards, terminations, truncations and move codes.
         """
+        if self._scalar is not None:
+            self._scalar = None
+            self._after_single_world_steps()
         prev_pos = self.pos
         joint = self._joint
         if joint is not None:
@@ -549,14 +759,71 @@ class GridWorld(ABC):
             terminated = row == self._goal_row
         else:
             self.pos = pos = apply_moves(self.move_table, prev_pos, actions)
-            codes = move_codes(self.size, prev_pos, actions, pos != prev_pos)
+            codes = self._code_base.take(prev_pos) + (actions + actions) + (pos != prev_pos)
             terminated = (pos == self.goal).all(axis=1)
-        agent_rewards = self._reward_table[codes + self._goal_offset]
+        agent_rewards = self._reward_table.take(codes + self._goal_offset)
         self.steps = steps = self.steps + self._one
         truncated = (steps >= self._max_cycles) > terminated  # on bools, a > b is a & ~b in one operation
         self._write_step_obs(prev_pos)
-        return StepResult(agent_rewards, agent_rewards.dot(self._ones), self.shared_reward, terminated, truncated,
-                          actions, codes)
+        # the team sum as team_reward computes it: float64 in agent order, rounded to float32
+        team_rewards = agent_rewards.sum(axis=1, dtype=np.float64).astype(np.float32)
+        return StepResult(agent_rewards, team_rewards, self.shared_reward, terminated, truncated, actions, codes)
+
+    def step_one(self, actions: list[int]) -> tuple[list[float], float, bool, bool]:
+        """:meth:`step` for a world set of one world, in scalar Python over the same tables.
+
+        At B = 1 numpy's per-call cost dominates, so this reads the move and reward tables as lists (the movement
+        rule as in :func:`apply_moves`, one agent at a time, blocked by any agent's cell at its turn) and writes only
+        the observation entries that change. Tests hold it equal to :meth:`step`.
+
+        Args:
+            actions: the K actions as Python ints in [0, 5), validated by the face.
+
+        Returns:
+            ``(agent_rewards, team_reward, terminated, truncated)``: Python floats and bools.
+        """
+        world = self._scalar
+        if world is None:
+            world = self._scalar = self._single_world()
+        pos = world.pos
+        prev = pos.copy()
+        moves = world.tables.moves
+        for i, action in enumerate(actions):
+            here = pos[i]
+            target = moves[here * NUM_ACTIONS + action]
+            if target != here and target not in pos:
+                pos[i] = target
+        table, base = world.tables.rewards, world.tables.code_base
+        agent_rewards = [table[base[p] + a + a + (p != q) + offset]
+                         for p, q, a, offset in zip(prev, pos, actions, world.offsets)]
+        world.steps = steps = world.steps + 1
+        self.steps[0] = steps
+        terminated = pos == world.goal
+        truncated = steps >= self.max_cycles and not terminated
+        world_pos = self.pos
+        for i, (p, q) in enumerate(zip(prev, pos)):
+            if p != q:
+                world_pos[0, i] = q
+        self._write_step_obs_one(prev, pos, world)
+        return agent_rewards, team_reward(agent_rewards), terminated, truncated
+
+    def _single_world(self) -> _SingleWorld:
+        if self.num_worlds != 1:
+            raise ValueError(f"step_one steps a world set of one world, this one has {self.num_worlds}")
+        world = _SingleWorld()
+        world.tables = _scalar_tables(self.size, self.rewards)
+        world.pos = self.pos[0].tolist()
+        world.goal = self.goal[0].tolist()
+        world.offsets = self._goal_offset[0].tolist()
+        world.steps = int(self.steps[0])
+        self._single_world_state(world)
+        return world
+
+    def _after_single_world_steps(self) -> None:
+        """Rebuild what the batched step keeps between steps after :meth:`step_one` has moved the agents (tasks
+        extend it)."""
+        if self._joint is not None:
+            self._row = self.pos @ (self._joint.cell_weights * self._joint.num_joint_actions)
 
     def state(self, worlds: np.ndarray | None = None) -> np.ndarray:
         """Return the global state: for every agent in order its position plane then its goal plane.
@@ -565,16 +832,16 @@ class GridWorld(ABC):
             worlds: indices of the worlds (all when None).
 
         Returns:
-            (W, 2K, size, size) float32.
+            (W, 2K, size, size) of the observation dtype.
         """
         pos = self.pos if worlds is None else self.pos[worlds]
         goal = self.goal if worlds is None else self.goal[worlds]
         w, k = pos.shape
-        state = np.zeros((w, 2 * k, self._plane_size), dtype=np.float32)
+        state = np.zeros((w, 2 * k, self._plane_size), dtype=self.obs_dtype)
         rows = np.arange(w)[:, None]
         planes = 2 * np.arange(k)
-        state[rows, planes, pos] = 1.0
-        state[rows, planes + 1, goal] = 1.0
+        state[rows, planes, pos] = 1
+        state[rows, planes + 1, goal] = 1
         return state.reshape(w, 2 * k, self.size, self.size)
 
     def positions(self) -> np.ndarray:
@@ -586,17 +853,47 @@ class GridWorld(ABC):
         return np.stack(np.divmod(self.goal, self.size), axis=-1)
 
 
-REWARD_FIELDS = ("idle_penalty", "blocked_penalty", "move_penalty", "progress_bonus", "goal_reward")
+def distinct_cells(rng: np.random.Generator, num_worlds: int, cells: int, count: int) -> np.ndarray:
+    """Draw ``count`` distinct cells of ``cells`` for each of ``num_worlds`` worlds, uniform over ordered tuples.
+
+    Rows with a repeated cell are redrawn (rejection sampling is exact: an accepted row is uniform over the tuples
+    of distinct cells), which costs O(count) per world while repeats are rare; on crowded grids, where most rows
+    would repeat a cell, the cells come from a random order of all cells instead.
+
+    Args:
+        rng: the generator.
+        num_worlds: W.
+        cells: the number of cells to draw from.
+        count: cells per world (at most ``cells``).
+
+    Returns:
+        (W, count) int64.
+
+    Example:
+        >>> cells = distinct_cells(np.random.default_rng(0), 1000, 100, 4)
+        >>> cells.shape, bool((np.sort(cells, axis=1)[:, 1:] != np.sort(cells, axis=1)[:, :-1]).all())
+        ((1000, 4), True)
+    """
+    if count * (count - 1) > cells:  # P(no repeat) ~ exp(-count²/2cells) would drop below ~0.6
+        return rng.random((num_worlds, cells)).argsort(axis=1)[:, :count]
+    draws = rng.integers(0, cells, (num_worlds, count))
+    redraw = np.arange(num_worlds)
+    while redraw.size:
+        ordered = np.sort(draws[redraw], axis=1)
+        redraw = redraw[(ordered[:, 1:] == ordered[:, :-1]).any(axis=1)]
+        if redraw.size:
+            draws[redraw] = rng.integers(0, cells, (redraw.size, count))
+    return draws
 
 
-def make_world(world_class: type[GridWorld], num_worlds: int, **kwargs) -> GridWorld:
+def make_world(world_class: type[GridWorld], num_worlds: int, **kwargs: Any) -> GridWorld:
     """Build ``world_class`` from the flat keyword arguments the envs take (reward constants by name).
 
     Args:
         world_class: the task's :class:`GridWorld` subclass.
         num_worlds: B.
-        **kwargs: ``size``, ``num_agents``, ``max_cycles``, ``shared_reward``, the reward constants of
-            :class:`RewardConfig` and the task's own arguments.
+        **kwargs: ``size``, ``num_agents``, ``max_cycles``, ``shared_reward``, ``obs_dtype``, the reward constants
+            of :class:`RewardConfig` and the task's own arguments.
 
     Example:
         >>> from commgrid.tasks import HiddenGoalWorld

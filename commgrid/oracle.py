@@ -32,71 +32,27 @@ from __future__ import annotations
 
 import numpy as np
 
-from commgrid.core import apply_moves, move_table
+from commgrid.core import MOVES, apply_moves, check_cells, distinct_cells, move_table, read_only, validate_layout
+from wrappers._checks import check_int
 
+__all__ = [
+    "MOVES",
+    "OraclePolicy",
+    "manhattan_lower_bound",
+    "oracle_actions",
+    "resolve_moves",
+    "run_oracle",
+    "sample_layouts",
+    "simulate_oracle",
+    "validate_layout",
+]
 
-def _read_only(values: list) -> np.ndarray:
-    array = np.array(values, dtype=np.int64)
-    array.setflags(write=False)
-    return array
-
-
-MOVES = _read_only([[0, 0], [-1, 0], [0, 1], [1, 0], [0, -1]])
-"""``MOVES[a]`` is the (row, col) step of action ``a`` (read-only)."""
-
-_REVERSE = _read_only([0, 3, 4, 1, 2])
-_PERPENDICULAR = _read_only([[0, 0], [2, 4], [1, 3], [2, 4], [1, 3]])
+_REVERSE = read_only([0, 3, 4, 1, 2])
+_PERPENDICULAR = read_only([[0, 0], [2, 4], [1, 3], [2, 4], [1, 3]])
 
 
 def _check_size(size: int) -> int:
-    if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
-        raise TypeError(f"size must be an int, got {size!r}")
-    if size < 1:
-        raise ValueError(f"size must be at least 1, got {size!r}")
-    return int(size)
-
-
-def _check_cells(name: str, cells: np.ndarray, size: int) -> np.ndarray:
-    array = np.asarray(cells)
-    if array.dtype == bool or not np.issubdtype(array.dtype, np.integer):
-        raise TypeError(f"{name} must hold integer cell indices, got dtype {array.dtype}")
-    if array.ndim == 0:
-        raise ValueError(f"{name} must have an agent axis (..., K), got a scalar")
-    outside = (array < 0) | (array >= size * size)
-    if outside.any():
-        raise ValueError(f"{name} must hold cells in [0, {size * size}) for size {size}, got {array[outside][0]}")
-    ordered = np.sort(array, axis=-1)
-    repeated = ordered[..., 1:] == ordered[..., :-1]
-    if repeated.any():
-        raise ValueError(f"{name} must be distinct within a world, got cell {ordered[..., 1:][repeated][0]} twice")
-    return array.astype(np.int64)
-
-
-def validate_layout(size: int, pos: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Check a batch of positions and goals and return them as int64 arrays.
-
-    Args:
-        size: side of the square grid (at least 1).
-        pos: integer cells ``(..., K)``, distinct along the last axis.
-        goal: integer cells of the same shape, distinct along the last axis.
-
-    Returns:
-        ``(pos, goal)`` as int64 arrays.
-
-    Raises:
-        TypeError: if ``size`` is not an int or the cells are not integers.
-        ValueError: if the shapes differ, a cell is outside ``[0, size**2)`` or two agents share a position or a goal.
-
-    Example:
-        >>> validate_layout(3, [0, 4], [8, 2])[0].dtype
-        dtype('int64')
-    """
-    size = _check_size(size)
-    pos = _check_cells("pos", pos, size)
-    goal = _check_cells("goal", goal, size)
-    if pos.shape != goal.shape:
-        raise ValueError(f"pos and goal must have the same shape, got {pos.shape} and {goal.shape}")
-    return pos, goal
+    return check_int("size", size, minimum=1)
 
 
 def _neighbours(size: int, cells: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -402,7 +358,7 @@ def resolve_moves(size: int, pos: np.ndarray, actions: np.ndarray) -> np.ndarray
         >>> resolve_moves(3, np.array([[0, 1]]), np.array([[2, 2]]))
         array([[0, 2]])
     """
-    pos = _check_cells("pos", pos, _check_size(size))
+    pos = check_cells("pos", pos, _check_size(size))
     actions = np.asarray(actions)
     if actions.dtype == bool or not np.issubdtype(actions.dtype, np.integer):
         raise TypeError(f"actions must be integers, got dtype {actions.dtype}")
@@ -436,8 +392,7 @@ def run_oracle(size: int, pos: np.ndarray, goal: np.ndarray, max_cycles: int = 2
     pos, goal = validate_layout(size, pos, goal)
     if pos.ndim != 2:
         raise ValueError(f"pos must have shape (B, K), got {pos.shape}")
-    if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1:
-        raise ValueError(f"max_cycles must be a positive int, got {max_cycles!r}")
+    max_cycles = check_int("max_cycles", max_cycles, minimum=1)
     done = (pos == goal).all(axis=1)
     lengths = np.where(done, 0, max_cycles).astype(np.int64)
     for step in range(1, max_cycles + 1):
@@ -463,7 +418,8 @@ def sample_layouts(
         rng: the generator to draw from.
 
     Returns:
-        ``(pos, goal)``, int64 arrays ``(B, K)``: the first ``2K`` cells of a uniform random permutation per world.
+        ``(pos, goal)``, int64 arrays ``(B, K)``: ``2K`` distinct cells per world, uniform over
+        such tuples (:func:`commgrid.core.distinct_cells`, as the tasks' resets draw them).
 
     Raises:
         TypeError: if ``rng`` is not a ``np.random.Generator`` or a count is not an int.
@@ -477,14 +433,9 @@ def sample_layouts(
     size = _check_size(size)
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    for name, count in (("num_agents", num_agents), ("num_worlds", num_worlds)):
-        if isinstance(count, bool) or not isinstance(count, (int, np.integer)):
-            raise TypeError(f"{name} must be an int, got {count!r}")
-        if count < 0:
-            raise ValueError(f"{name} must be non-negative, got {count!r}")
-    if num_agents < 1 or 2 * num_agents > size * size:
-        raise ValueError(f"num_agents must be in [1, {size * size // 2}] for size {size}, got {num_agents!r}")
-    cells = rng.random((num_worlds, size * size)).argsort(axis=1)[:, : 2 * num_agents]
+    num_worlds = check_int("num_worlds", num_worlds, minimum=0)
+    num_agents = check_int("num_agents", num_agents, minimum=1, maximum=size * size // 2)
+    cells = distinct_cells(rng, num_worlds, size * size, 2 * num_agents)
     return cells[:, :num_agents].astype(np.int64), cells[:, num_agents:].astype(np.int64)
 
 

@@ -9,11 +9,20 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from commgrid.core import GridWorld, make_world
+from commgrid.core import NUM_ACTIONS, GridWorld, make_world
+from wrappers._checks import check_seed
 
-__all__ = ["GridParallelEnv", "validate_actions"]
+__all__ = ["GridParallelEnv", "observation_box", "validate_actions"]
 
-NUM_ACTIONS = 5
+
+def observation_box(world: GridWorld) -> spaces.Box:
+    """The observation space of one agent of ``world``: (C, size, size) planes of 0 and 1 in its ``obs_dtype``."""
+    return spaces.Box(0, 1, (world.num_planes, world.size, world.size), world.obs_dtype)
+
+
+def state_box(world: GridWorld) -> spaces.Box:
+    """The space of ``world``'s global state: (2K, size, size) planes in its ``obs_dtype``."""
+    return spaces.Box(0, 1, (2 * world.num_agents, world.size, world.size), world.obs_dtype)
 
 
 def validate_actions(actions: dict, agents: list[str]) -> list[int]:
@@ -57,7 +66,7 @@ class GridParallelEnv(ParallelEnv):
     Args:
         render_mode: None, "rgb_array" (H×W×3 uint8), "ansi" (text) or "human" (prints the text grid).
         **kwargs: the task's arguments (``size``, ``num_agents``, ``max_cycles``, reward constants,
-            ``shared_reward`` and task-specific ones such as ``sensor_range``).
+            ``shared_reward``, ``obs_dtype`` and task-specific ones such as ``sensor_range``).
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -77,12 +86,11 @@ class GridParallelEnv(ParallelEnv):
         self.possible_agents = [f"agent_{i}" for i in range(world.num_agents)]
         self.agents: list[str] = []
         self._agent_index = {agent: i for i, agent in enumerate(self.possible_agents)}
-        plane_shape = (world.size, world.size)
-        observation_space = spaces.Box(0.0, 1.0, (world.num_planes, *plane_shape), np.float32)
         action_space = spaces.Discrete(NUM_ACTIONS)
-        self.observation_spaces = dict.fromkeys(self.possible_agents, observation_space)
+        self.observation_spaces = dict.fromkeys(self.possible_agents, observation_box(world))
         self.action_spaces = dict.fromkeys(self.possible_agents, action_space)
-        self.state_space = spaces.Box(0.0, 1.0, (2 * world.num_agents, *plane_shape), np.float32)
+        self.state_space = state_box(world)
+        self._shared = world.shared_reward
         self._rng: np.random.Generator | None = None
 
     def __getstate__(self) -> dict:
@@ -107,7 +115,12 @@ class GridParallelEnv(ParallelEnv):
         return agent
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        """Start an episode; ``seed`` re-seeds the env's one generator, otherwise it continues."""
+        """Start an episode; ``seed`` re-seeds the env's one generator, otherwise it continues.
+
+        Raises:
+            TypeError, ValueError: for a seed that is not None or an int in [0, 2**64 - 1], before anything changes.
+        """
+        seed = check_seed("seed", seed)
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         self.world.reset(self._rng)
@@ -119,14 +132,9 @@ class GridParallelEnv(ParallelEnv):
         if not self.agents:
             raise ValueError("step() called with no live agents; call reset() first")
         agents = self.agents
-        result = self.world.step(np.array([validate_actions(actions, agents)]))
-        observations = self._observations()
-        if result.shared:
-            rewards = dict.fromkeys(agents, result.team_rewards.item())
-        else:
-            rewards = dict(zip(agents, result.agent_rewards[0].tolist()))
-        terminated = result.terminated.item()
-        truncated = result.truncated.item()
+        agent_rewards, team, terminated, truncated = self.world.step_one(validate_actions(actions, agents))
+        observations = dict(zip(agents, self._world_obs.copy()))
+        rewards = dict.fromkeys(agents, team) if self._shared else dict(zip(agents, agent_rewards))
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
         infos = {agent: {} for agent in agents}
@@ -140,7 +148,7 @@ class GridParallelEnv(ParallelEnv):
         return dict(zip(self.agents, self._world_obs.copy()))
 
     def state(self) -> np.ndarray:
-        """The global state: every agent's position plane then goal plane, (2K, size, size) float32."""
+        """The global state: every agent's position plane then goal plane, (2K, size, size) in ``obs_dtype``."""
         return self.world.state()[0]
 
     def agent_positions(self) -> dict[str, tuple[int, int]]:

@@ -18,17 +18,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from commgrid.core import check_int
-from commgrid.oracle import validate_layout
+from commgrid.core import read_only, validate_layout
+from wrappers._checks import check_int
 
-
-def _read_only(rgb: list) -> np.ndarray:
-    array = np.array(rgb, dtype=np.uint8)
-    array.setflags(write=False)
-    return array
-
-
-BASE_PALETTE = _read_only(
+BASE_PALETTE = read_only(
     [
         [31, 119, 180],
         [214, 39, 40],
@@ -40,15 +33,14 @@ BASE_PALETTE = _read_only(
         [23, 190, 207],
         [188, 189, 34],
         [0, 0, 128],
-    ]
-)
+    ], np.uint8)
 """The colours of agents 0..9."""
 
-BACKGROUND = _read_only([255, 255, 255])
-GRID_LINE = _read_only([170, 170, 170])
-STRIP_BACKGROUND = _read_only([225, 225, 225])
-BIT_ON = _read_only([0, 0, 0])
-BIT_OFF = _read_only([255, 255, 255])
+BACKGROUND = read_only([255, 255, 255], np.uint8)
+GRID_LINE = read_only([170, 170, 170], np.uint8)
+STRIP_BACKGROUND = read_only([225, 225, 225], np.uint8)
+BIT_ON = read_only([0, 0, 0], np.uint8)
+BIT_OFF = read_only([255, 255, 255], np.uint8)
 SENSOR_ALPHA = 0.25
 """Opacity of the sensor-range tint over the white background."""
 
@@ -95,7 +87,7 @@ def agent_colors(num_agents: int) -> np.ndarray:
         array([[ 31, 119, 180],
                [214,  39,  40]], dtype=uint8)
     """
-    num_agents = check_int("num_agents", num_agents, 0)
+    num_agents = check_int("num_agents", num_agents, minimum=0)
     extra = np.arange(max(num_agents - len(BASE_PALETTE), 0))
     hue = (0.05 + extra * _GOLDEN_RATIO_CONJUGATE) % 1.0
     saturation = np.array([0.9, 0.6])[extra % 2]
@@ -206,8 +198,8 @@ def message_strip_width(num_bits: int, cell_px: int = 24) -> int:
         >>> message_strip_width(40)
         336
     """
-    num_bits = check_int("num_bits", num_bits, 1)
-    pitch = max(4, check_int("cell_px", cell_px, MIN_CELL_PX) // 3)
+    num_bits = check_int("num_bits", num_bits, minimum=1)
+    pitch = max(4, check_int("cell_px", cell_px, minimum=MIN_CELL_PX) // 3)
     return 2 * (pitch // 2) + (num_bits + 1) * pitch
 
 
@@ -253,9 +245,9 @@ def render_rgb(
         True
     """
     pos, goal = _one_world(size, pos, goal)
-    cell_px = check_int("cell_px", cell_px, MIN_CELL_PX)
+    cell_px = check_int("cell_px", cell_px, minimum=MIN_CELL_PX)
     if sensor_range is not None:
-        sensor_range = check_int("sensor_range", sensor_range, 0)
+        sensor_range = check_int("sensor_range", sensor_range, minimum=0)
     grid = _draw_grid(int(size), pos, goal, sensor_range, cell_px)
     if messages is None:
         return grid

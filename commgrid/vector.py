@@ -7,8 +7,9 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from commgrid.core import check_int, make_world
-from commgrid.parallel import NUM_ACTIONS, GridParallelEnv
+from commgrid.core import NUM_ACTIONS, make_world
+from commgrid.parallel import GridParallelEnv, observation_box, state_box
+from wrappers._checks import check_int, check_seed
 
 __all__ = ["GridVectorEnv"]
 
@@ -16,11 +17,11 @@ __all__ = ["GridVectorEnv"]
 class GridVectorEnv:
     """N worlds of one task, stepped together; a finished world resets in the same step.
 
-    Observations are the live buffer (N, K, C, size, size) float32, updated in place by the next step: copy what you
-    keep. When worlds finish, ``info`` holds for them (indices ``info["final_index"]``) the last observation
-    ``final_obs`` (D, K, C, size, size), the last global state ``final_state`` and ``episode`` statistics: ``length``,
-    ``team_return`` (Σ over steps of Σ_i r_i) and ``success`` (terminated on the goals). The returned observation of a
-    finished world is already the first of its next episode.
+    Observations are the live buffer (N, K, C, size, size) of the task's ``obs_dtype`` (float32 by default), updated
+    in place by the next step: copy what you keep. When worlds finish, ``info`` holds for them (indices
+    ``info["final_index"]``) the last observation ``final_obs`` (D, K, C, size, size), the last global state
+    ``final_state`` and ``episode`` statistics: ``length``, ``team_return`` (Σ over steps of Σ_i r_i) and ``success``
+    (terminated on the goals). The returned observation of a finished world is already the first of its next episode.
 
     Args:
         task: the task's ParallelEnv class (e.g. :class:`commgrid.HiddenGoal`), whose rules and arguments are used.
@@ -42,20 +43,24 @@ class GridVectorEnv:
         if not (isinstance(task, type) and issubclass(task, GridParallelEnv)):
             raise TypeError(f"task must be a commgrid ParallelEnv class such as commgrid.HiddenGoal, got {task!r}")
         self.task = task
-        self.num_envs = check_int("num_envs", num_envs, 1)
+        self.num_envs = check_int("num_envs", num_envs, minimum=1)
         self.world = make_world(task.world_class, self.num_envs, **kwargs)
         world = self.world
         self.num_agents = world.num_agents
         self.possible_agents = [f"agent_{i}" for i in range(self.num_agents)]
-        plane_shape = (world.size, world.size)
-        self.single_observation_space = spaces.Box(0.0, 1.0, (world.num_planes, *plane_shape), np.float32)
+        self.single_observation_space = observation_box(world)
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
-        self.state_space = spaces.Box(0.0, 1.0, (2 * self.num_agents, *plane_shape), np.float32)
+        self.state_space = state_box(world)
         self._rng: np.random.Generator | None = None
         self._returns = np.zeros(self.num_envs, dtype=np.float64)
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict]:
-        """Reset every world; ``seed`` re-seeds the one generator, which then drives every later auto-reset."""
+        """Reset every world; ``seed`` re-seeds the one generator, which then drives every later auto-reset.
+
+        Raises:
+            TypeError, ValueError: for a seed that is not None or an int in [0, 2**64 - 1], before anything changes.
+        """
+        seed = check_seed("seed", seed)
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         self.world.reset(self._rng)

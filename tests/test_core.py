@@ -123,3 +123,139 @@ def test_pickled_world_leaves_the_shared_tables_out():
     actions = np.ones((4, 2), dtype=np.int64)
     np.testing.assert_array_equal(copy.step(actions).rewards, world.step(actions).rewards)
     np.testing.assert_array_equal(copy.obs, world.obs)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the single-world path (scalar Python over the same tables) and the per-agent batched path
+# ---------------------------------------------------------------------------------------------------------------
+def run_one(world: GridWorld, steps: int, seed: int, use_step_one) -> list[tuple]:
+    """Step a one-world set with random actions, choosing per step between step_one and step."""
+    rng = np.random.default_rng(seed)
+    world.reset(rng)
+    record = []
+    for t in range(steps):
+        actions = rng.integers(0, 5, (1, world.num_agents))
+        if use_step_one(t):
+            rewards, team, terminated, truncated = world.step_one(actions[0].tolist())
+            rewards = np.float32(team) if world.shared_reward else np.array(rewards, np.float32)
+        else:
+            result = world.step(actions)
+            rewards = result.team_rewards[0] if world.shared_reward else result.agent_rewards[0]
+            terminated, truncated = bool(result.terminated[0]), bool(result.truncated[0])
+        record.append((world.pos.copy(), world.obs.copy(), world.state(), rewards, terminated, truncated))
+        if terminated or truncated:
+            world.reset(rng)
+    return record
+
+
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+@pytest.mark.parametrize(("size", "num_agents"), [(10, 2), (3, 3), (6, 4), (5, 8), (40, 2)])
+@pytest.mark.parametrize("shared_reward", [True, False])
+def test_single_world_path_steps_exactly_as_the_batched_one(world_class, size, num_agents, shared_reward):
+    kwargs = dict(size=size, num_agents=num_agents, max_cycles=20, shared_reward=shared_reward)
+    batched = run_one(world_class(1, **kwargs), 300, seed=3, use_step_one=lambda t: False)
+    scalar = run_one(world_class(1, **kwargs), 300, seed=3, use_step_one=lambda t: True)
+    mixed = run_one(world_class(1, **kwargs), 300, seed=3, use_step_one=lambda t: (t // 7) % 2 == 0)
+    for a, b, c in zip(batched, scalar, mixed, strict=True):
+        for x, y, z in zip(a, b, c, strict=True):
+            np.testing.assert_array_equal(x, y)
+            np.testing.assert_array_equal(x, z)
+
+
+def test_single_world_path_refuses_a_batch():
+    world = HiddenGoalWorld(2, size=4)
+    world.reset(np.random.default_rng(0))
+    with pytest.raises(ValueError, match="one world"):
+        world.step_one([0, 0])
+
+
+def naive_moves(size: int, pos: list[int], actions: list[int]) -> list[int]:
+    """The movement rule from the spec, one agent at a time over (row, col)."""
+    pos = list(pos)
+    for i, action in enumerate(actions):
+        row, col = divmod(pos[i], size)
+        d_row, d_col = ((0, 0), (-1, 0), (0, 1), (1, 0), (0, -1))[action]
+        target = (row + d_row) * size + col + d_col
+        if action and 0 <= row + d_row < size and 0 <= col + d_col < size and target not in pos:
+            pos[i] = target
+    return pos
+
+
+@pytest.mark.parametrize(("size", "num_agents"), [(3, 4), (4, 8), (10, 3), (40, 8)])
+def test_apply_moves_is_the_sequential_rule(size, num_agents):
+    rng = np.random.default_rng(size * num_agents)
+    pos = np.stack([rng.choice(size * size, num_agents, replace=False) for _ in range(500)])
+    actions = rng.integers(0, 5, pos.shape)
+    expected = [naive_moves(size, p, a) for p, a in zip(pos.tolist(), actions.tolist())]
+    np.testing.assert_array_equal(apply_moves(move_table(size), pos, actions), expected)
+
+
+@pytest.mark.parametrize(("cells", "count"), [(100, 4), (9, 4), (1600, 16)])
+def test_distinct_cells_are_uniform_over_distinct_tuples(cells, count):
+    from commgrid.core import distinct_cells
+
+    n = 20000
+    draws = distinct_cells(np.random.default_rng(cells), n, cells, count)
+    ordered = np.sort(draws, axis=1)
+    assert (ordered[:, 1:] != ordered[:, :-1]).all() and draws.min() >= 0 and draws.max() < cells
+    # every column is uniform over the cells: its chi-square statistic within 5 sd of its mean, cells - 1
+    for column in draws.T:
+        counts = np.bincount(column, minlength=cells)
+        chi2 = ((counts - n / cells) ** 2 / (n / cells)).sum()
+        assert abs(chi2 - (cells - 1)) < 5 * np.sqrt(2 * (cells - 1))
+    # two columns are as a uniform draw of distinct pairs: P(second = first + 1 mod cells) = 1 / (cells - 1)
+    hits = np.mean((draws[:, 0] + 1) % cells == draws[:, 1])
+    p = 1 / (cells - 1)
+    assert abs(hits - p) < 5 * np.sqrt(p * (1 - p) / n)
+
+
+def test_tables_are_shared_and_freed(monkeypatch):
+    import gc
+
+    from commgrid import core
+
+    monkeypatch.setattr(core, "_RECENT", __import__("collections").deque(maxlen=0))
+    worlds = [HiddenGoalWorld(1, size=size) for size in (5, 6, 7, 8, 9) for _ in range(12)]
+    tables = {id(world._joint) for world in worlds}
+    assert len(tables) == 5  # one table per size, not one per world
+    assert worlds[0]._joint is HiddenGoalWorld(3, size=5)._joint
+    del worlds
+    gc.collect()
+    assert not [key for key in core._SHARED if key[0] == "joint" and key[1] in (5, 6, 7, 8, 9)]
+
+
+def test_search_memory_grows_with_the_cells():
+    world = CoordinatedSearchWorld(1, size=60)
+    table_bytes = sum(value.nbytes for value in vars(world).values() if isinstance(value, np.ndarray))
+    assert table_bytes < 200 * 60 * 60 * 8  # the old observer x goal visibility table alone was 60**4 bytes
+
+
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+def test_a_world_too_large_for_memory_is_refused_at_once(world_class):
+    import time
+
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match=r"would need about [\d.]+ GiB"):
+        world_class(1, size=10000)
+    with pytest.raises(ValueError, match="GiB"):
+        world_class(10**9, size=10)
+    assert time.perf_counter() - start < 1.0
+
+
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+@pytest.mark.parametrize("obs_dtype", ["uint8", "bool", np.uint8, np.bool_])
+def test_observation_dtypes_hold_the_same_planes(world_class, obs_dtype):
+    reference = run(world_class(8, size=6, max_cycles=20), 100, seed=2)
+    other_world = world_class(8, size=6, max_cycles=20, obs_dtype=obs_dtype)
+    assert other_world.obs.dtype == np.dtype(obs_dtype) and other_world.state().dtype == np.dtype(obs_dtype)
+    for mine, theirs in zip(reference, run(other_world, 100, seed=2), strict=True):
+        np.testing.assert_array_equal(mine[0], theirs[0])
+        np.testing.assert_array_equal(mine[1], theirs[1].astype(np.float32))
+    assert other_world.obs.nbytes * 4 == world_class(8, size=6).obs.nbytes
+
+
+def test_bad_observation_dtype():
+    with pytest.raises(ValueError, match="obs_dtype must be one of 'float32', 'uint8', 'bool', got 'float64'"):
+        HiddenGoalWorld(1, obs_dtype="float64")
+    with pytest.raises(TypeError, match="obs_dtype"):
+        HiddenGoalWorld(1, obs_dtype=3)

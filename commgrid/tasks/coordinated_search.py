@@ -6,8 +6,26 @@ from typing import ClassVar
 
 import numpy as np
 
-from commgrid.core import GridWorld, check_int, sender_index
+from commgrid.core import GridWorld, padded_cells, read_only, sender_index
 from commgrid.parallel import GridParallelEnv
+from wrappers._checks import check_int
+
+
+def relative_visibility(size: int, sensor_range: int) -> np.ndarray:
+    """Whether a goal is visible, by its offset from the observer: indexed by ``padded(goal) - padded(observer) +
+    (size - 1) * 2 * size`` (:func:`~commgrid.core.padded_cells`), ``(2 * size - 1)**2`` read-only bools.
+
+    Memory grows with the grid's cells, not with their square.
+
+    Example:
+        >>> from commgrid.core import padded_cells
+        >>> table, padded = relative_visibility(5, 1), padded_cells(5)
+        >>> bool(table[padded[12] - padded[6] + 40]), bool(table[padded[12] - padded[2] + 40])  # from (1,1), (0,2)
+        (True, False)
+    """
+    offsets = np.arange(2 * size - 1) - (size - 1)
+    chebyshev = np.maximum(np.abs(offsets)[:, None], np.abs(offsets)[None, :])
+    return read_only(chebyshev.reshape(-1) <= sensor_range, bool)
 
 
 class CoordinatedSearchWorld(GridWorld):
@@ -25,27 +43,25 @@ class CoordinatedSearchWorld(GridWorld):
     """
 
     def __init__(self, num_worlds: int, sensor_range: int = 1, **kwargs) -> None:
-        self.sensor_range = check_int("sensor_range", sensor_range, 0)
+        self.sensor_range = check_int("sensor_range", sensor_range, minimum=0)
         super().__init__(num_worlds, **kwargs)
         k = self.num_agents
         self._order = np.concatenate([np.arange(k)[:, None], sender_index(k)], axis=1)
         self._pos_planes = np.broadcast_to(2 * np.arange(k), (k, k))
-        rows, cols = np.divmod(np.arange(self.size**2), self.size)
-        chebyshev = np.maximum(np.abs(rows[:, None] - rows), np.abs(cols[:, None] - cols))
-        self.visible_table = chebyshev <= self.sensor_range
-        # indexed by goal cell * size² + observer cell (the table is symmetric), as the observation's float32
-        self._visible_values = self.visible_table.astype(np.float32).reshape(-1)
+        self._padded = padded_cells(self.size)
+        self._center = (self.size - 1) * 2 * self.size
+        self.visible_offsets = relative_visibility(self.size, self.sensor_range)
+        self._visible_values = self.visible_offsets.astype(self.obs_dtype)
         # per world, fixed within an episode: observer i's m-th goal cell, and where its plane sits in obs
         self._goal_cells = np.zeros((self.num_worlds, k, k), dtype=np.int64)
         self._goal_obs_index = np.zeros((self.num_worlds, k, k), dtype=np.int64)
         self._observer_of = np.repeat(np.arange(k)[:, None], k, axis=1)
-        # one gather of the positions serves both kinds of plane: part 0 gives observer i the cells of its plane
-        # pairs' agents (-> their position-plane entries in obs), part 1 its own cell K times (-> the entries of the
-        # visibility table for those agents' goals); (2, B, K, K) so that both parts are contiguous
+        # gathers of the positions: part 0 gives observer i the cells of its plane pairs' agents (-> their
+        # position-plane entries in obs), part 1 its own cell K times (-> the visibility of those agents' goals)
         cells_of = np.stack([self._order, self._observer_of])
         self._cells_gather = np.arange(self.num_worlds)[None, :, None, None] * k + cells_of[:, None]
-        self._cell_base = np.zeros((2, self.num_worlds, k, k), dtype=np.int64)
-        self._cell_base[0] = self.obs_index(self._pos_planes, 0)
+        self._pos_base = np.broadcast_to(self.obs_index(self._pos_planes, 0), (self.num_worlds, k, k))
+        self._goal_base = np.zeros((self.num_worlds, k, k), dtype=np.int64)  # padded goal + centre
         self._pos_obs_index = np.zeros((self.num_worlds, k, k), dtype=np.int64)  # where the position planes are set
 
     @property
@@ -55,26 +71,58 @@ class CoordinatedSearchWorld(GridWorld):
     def visible(self, worlds: np.ndarray | None = None) -> np.ndarray:
         """Return (W, K, K) bool: ``[w, i, m]`` is whether observer i sees the goal of its m-th plane pair's agent."""
         pos = self.pos if worlds is None else self.pos[worlds]
-        goal_cells = self._goal_cells if worlds is None else self._goal_cells[worlds]
-        observer_cells = pos.take(self._observer_of, axis=1)
-        return self.visible_table.reshape(-1)[goal_cells * self._plane_size + observer_cells]
+        goal = self.goal if worlds is None else self.goal[worlds]
+        observer = self._padded[pos.take(self._observer_of, axis=1)]
+        return self.visible_offsets[self._padded[goal.take(self._order, axis=1)] - observer + self._center]
 
-    def _write_reset_obs(self, worlds: np.ndarray) -> None:
+    def _obs_entries(self, worlds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pos_index = self.obs_index(self._pos_planes, self.pos[worlds][:, self._order], worlds)
+        goal_index = self.obs_index(self._pos_planes + 1, self.goal[worlds][:, self._order], worlds)
+        values = np.concatenate([np.ones(pos_index.shape, self.obs_dtype), self.visible(worlds)], axis=2)
+        return np.concatenate([pos_index, goal_index], axis=2), values
+
+    def _on_place(self, worlds: np.ndarray) -> None:
         goal_cells = self.goal[worlds][:, self._order]
         self._goal_cells[worlds] = goal_cells
-        self._cell_base[1, worlds] = goal_cells * self._plane_size
+        self._goal_base[worlds] = self._padded[goal_cells] + self._center
         self._goal_obs_index[worlds] = self.obs_index(self._pos_planes + 1, goal_cells, worlds)
-        pos_obs_index = self.obs_index(self._pos_planes, self.pos[worlds][:, self._order], worlds)
-        self._pos_obs_index[worlds] = pos_obs_index
-        self._obs_flat[pos_obs_index] = 1.0
-        self._obs_flat[self._goal_obs_index[worlds]] = self.visible(worlds)
+        self._pos_obs_index[worlds] = self.obs_index(self._pos_planes, self.pos[worlds][:, self._order], worlds)
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        self._obs_flat[self._pos_obs_index] = 0.0
-        index = self._cell_base + self.pos.reshape(-1)[self._cells_gather]
-        self._pos_obs_index = index[0]
-        self._obs_flat[index[0]] = 1.0
-        self._obs_flat[self._goal_obs_index] = self._visible_values[index[1]]
+        obs = self._obs_flat
+        obs[self._pos_obs_index] = 0
+        cells = self.pos.reshape(-1).take(self._cells_gather)
+        self._pos_obs_index = index = self._pos_base + cells[0]
+        obs[index] = 1
+        obs[self._goal_obs_index] = self._visible_values.take(self._goal_base - self._padded.take(cells[1]))
+
+    def _single_world_state(self, world) -> None:
+        k = self.num_agents
+        # for every agent m, the base of its position plane in each observer's planes
+        slot = np.argsort(self._order, axis=1)  # slot[i, m]: where agent m sits in observer i's order
+        bases = self.obs_index(2 * slot, 0)[0]  # (K observers, K agents)
+        world.pos_bases = bases.T.tolist()
+        world.goal_index = self._goal_obs_index[0].tolist()
+        world.goal_base = self._goal_base[0].tolist()
+        world.padded = self._padded.tolist()
+        world.visible = self.visible_offsets.tolist()
+        world.agents = range(k)
+
+    def _write_step_obs_one(self, prev: list[int], pos: list[int], world) -> None:
+        obs = self._obs_flat
+        padded, visible = world.padded, world.visible
+        for agent, before, after in zip(world.agents, prev, pos):
+            if before != after:
+                for base in world.pos_bases[agent]:
+                    obs[base + before] = 0
+                    obs[base + after] = 1
+                observer = padded[after]
+                for index, goal in zip(world.goal_index[agent], world.goal_base[agent]):
+                    obs[index] = visible[goal - observer]
+
+    def _after_single_world_steps(self) -> None:
+        super()._after_single_world_steps()
+        self._pos_obs_index = self.obs_index(self._pos_planes, self.pos[:, self._order])
 
 
 class CoordinatedSearch(GridParallelEnv):
@@ -87,10 +135,10 @@ class CoordinatedSearch(GridParallelEnv):
     ``Discrete(5)``: 0 stay, 1 north, 2 east, 3 south, 4 west; sequential resolution, blocked moves as in HiddenGoal.
 
     ## Observations
-    ``Box(0, 1, (2K, size, size), float32)``: plane 0 the agent's position, plane 1 its goal if visible; then for every
-    other agent in agent order its position plane and its goal plane if visible to the observer. A goal is visible to
-    an agent within Chebyshev distance ``sensor_range`` (default 1, the 3×3 block). Visibility is of the current step
-    only, so agents need memory. ``state()``: ``(2K, size, size)`` with every position and goal.
+    ``Box(0, 1, (2K, size, size), obs_dtype)``: plane 0 the agent's position, plane 1 its goal if visible; then for
+    every other agent in agent order its position plane and its goal plane if visible to the observer. A goal is
+    visible to an agent within Chebyshev distance ``sensor_range`` (default 1, the 3×3 block). Visibility is of the
+    current step only, so agents need memory. ``state()``: ``(2K, size, size)`` with every position and goal.
 
     ## Rewards
     As HiddenGoal: stay 0 on its goal else −0.4, blocked −0.4, onto its goal 0, else −0.3 + 0.2 Δd; shared team sum
@@ -101,7 +149,7 @@ class CoordinatedSearch(GridParallelEnv):
 
     ## Arguments
     ``size`` (10), ``num_agents`` (2), ``max_cycles`` (256), ``sensor_range`` (1), the reward constants,
-    ``shared_reward`` (True), ``render_mode``.
+    ``shared_reward`` (True), ``obs_dtype`` ("float32", "uint8" or "bool"), ``render_mode``.
 
     ## Version history
     v0: first release, the rules of the paper's original code.

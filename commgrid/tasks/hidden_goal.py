@@ -24,26 +24,41 @@ class HiddenGoalWorld(GridWorld):
 
     def __init__(self, num_worlds: int, **kwargs) -> None:
         super().__init__(num_worlds, **kwargs)
-        self._own_index = np.zeros((self.num_worlds, self.num_agents), dtype=np.int64)  # where plane 0 is set
+        k = self.num_agents
+        self._own_index = np.zeros((self.num_worlds, k), dtype=np.int64)  # where plane 0 is set
+        self._goal_planes = np.broadcast_to(np.arange(1, k), (k, k - 1))
+        self._senders = sender_index(k)
 
     @property
     def num_planes(self) -> int:
         return self.num_agents
 
-    def _write_reset_obs(self, worlds: np.ndarray) -> None:
-        k = self.num_agents
-        own_index = self.obs_index(0, self.pos[worlds][:, :, None], worlds)[:, :, 0]
-        self._own_index[worlds] = own_index
-        self._obs_flat[own_index] = 1.0
-        if k > 1:
-            goal_planes = np.broadcast_to(np.arange(1, k), (k, k - 1))
-            others_goals = self.goal[worlds][:, sender_index(k)]
-            self._obs_flat[self.obs_index(goal_planes, others_goals, worlds)] = 1.0
+    def _obs_entries(self, worlds: np.ndarray) -> tuple[np.ndarray, int]:
+        own = self.obs_index(0, self.pos[worlds][:, :, None], worlds)
+        others_goals = self.obs_index(self._goal_planes, self.goal[worlds][:, self._senders], worlds)
+        return np.concatenate([own, others_goals], axis=2), 1
+
+    def _on_place(self, worlds: np.ndarray) -> None:
+        self._own_index[worlds] = self._own_plane_base[worlds] + self.pos[worlds]
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        self._obs_flat[self._own_index] = 0.0
+        self._obs_flat[self._own_index] = 0
         self._own_index = own_index = self._own_plane_base + self.pos
-        self._obs_flat[own_index] = 1.0
+        self._obs_flat[own_index] = 1
+
+    def _single_world_state(self, world) -> None:
+        world.own_base = self._own_plane_base[0].tolist()
+
+    def _write_step_obs_one(self, prev: list[int], pos: list[int], world) -> None:
+        obs = self._obs_flat
+        for base, before, after in zip(world.own_base, prev, pos):
+            if before != after:
+                obs[base + before] = 0
+                obs[base + after] = 1
+
+    def _after_single_world_steps(self) -> None:
+        super()._after_single_world_steps()
+        self._own_index = self._own_plane_base + self.pos
 
 
 class HiddenGoal(GridParallelEnv):
@@ -57,8 +72,8 @@ class HiddenGoal(GridParallelEnv):
     one agent at a time in agent order; a move off the grid or into an occupied cell is blocked.
 
     ## Observations
-    ``Box(0, 1, (K, size, size), float32)``, one-hot planes: plane 0 the agent's own position; planes 1..K−1 the goal
-    of every other agent, in agent order skipping self. An agent never sees its own goal nor the other agents.
+    ``Box(0, 1, (K, size, size), obs_dtype)``, one-hot planes: plane 0 the agent's own position; planes 1..K−1 the
+    goal of every other agent, in agent order skipping self. An agent never sees its own goal nor the other agents.
     ``state()``: ``(2K, size, size)``, every agent's position plane then goal plane, in agent order.
 
     ## Rewards
@@ -72,8 +87,8 @@ class HiddenGoal(GridParallelEnv):
 
     ## Arguments
     ``size`` (10), ``num_agents`` (2), ``max_cycles`` (256), ``idle_penalty``, ``blocked_penalty``,
-    ``move_penalty``, ``progress_bonus``, ``goal_reward``, ``shared_reward`` (True),
-    ``render_mode`` (None, "rgb_array", "ansi", "human").
+    ``move_penalty``, ``progress_bonus``, ``goal_reward``, ``shared_reward`` (True), ``obs_dtype`` ("float32",
+    "uint8" or "bool"), ``render_mode`` (None, "rgb_array", "ansi", "human").
 
     ## Version history
     v0: first release, the rules of the paper's original code.
