@@ -54,6 +54,7 @@ __all__ = [
     "read_only",
     "relative_rewards",
     "sender_index",
+    "sequential_moves",
     "step_rewards",
     "team_reward",
     "validate_layout",
@@ -132,11 +133,9 @@ def _build_move_table(size: int) -> np.ndarray:
 def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """Move agents one at a time in agent order; a move off the grid or onto an occupied cell is blocked.
 
-    This is the one statement of the movement rule: :class:`GridWorld` calls it, or a table tabulated from it
-    (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path (:meth:`GridWorld.step_one`)
-    is tested equal to it. It is vectorised over worlds with a loop over the K agents: agent ``i``'s target is
-    checked against every agent's cell at its turn (those before ``i`` where they went, those after where they are;
-    its own cell only when it does not move). Inputs are not validated.
+    This is the one statement of the movement rule: :class:`GridWorld` calls it (through :func:`sequential_moves`),
+    or a table tabulated from it (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path
+    (:meth:`GridWorld.step_one`) is tested equal to it. Inputs are not validated.
 
     Args:
         moves: the (cells, 5) table of :func:`move_table`.
@@ -150,11 +149,29 @@ def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.n
         >>> apply_moves(move_table(3), np.array([[0, 1]]), np.array([[2, 2]])).tolist()  # agent 0 is blocked by 1
         [[0, 2]]
     """
-    targets = moves.reshape(-1).take(pos * NUM_ACTIONS + actions)
-    moved = pos.copy()
-    for i in range(pos.shape[1]):
-        target = targets[:, i]
-        np.copyto(moved[:, i], target, where=(moved != target[:, None]).all(axis=1))
+    return np.ascontiguousarray(sequential_moves(moves.reshape(-1), pos.T, actions.T).T)
+
+
+def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """:func:`apply_moves` on agent-major arrays: ``pos`` and ``actions`` (K, W), ``moves`` the flat move table.
+
+    Vectorised over worlds with a loop over the K agents: agent ``i``'s target is checked against every agent's
+    cell at its turn (those before ``i`` where they went, those after where they are; its own cell only when it does
+    not move). Agent-major rows keep every operation contiguous (a reduction over a short last axis is ten times
+    slower in numpy).
+
+    Returns:
+        The new (K, W) cells, C-contiguous.
+
+    Example:
+        >>> sequential_moves(move_table(3).reshape(-1), np.array([[0], [1]]), np.array([[2], [2]])).tolist()
+        [[0], [2]]
+    """
+    targets = moves.take(pos * NUM_ACTIONS + actions)
+    moved = np.array(pos, dtype=np.int64, order="C")
+    for i in range(moved.shape[0]):
+        target = targets[i]
+        np.putmask(moved[i], (moved != target).all(axis=0), target)
     return moved
 
 
@@ -500,7 +517,8 @@ class StepResult:
 
 
 def team_reward(agent_rewards: list[float]) -> float:
-    """Σ_i r_i as the batched path computes it: summed in float64 in agent order, then rounded to float32.
+    """Σ_i r_i as the batched path computes it: summed in float64 (exact for the tables' float32 values, so in any
+    order), then rounded once to float32.
 
     Example:
         >>> team_reward([-0.30000001192092896, -0.4000000059604645])
@@ -521,7 +539,7 @@ def check_obs_dtype(obs_dtype: Any) -> np.dtype:
     return np.dtype(check_choice("obs_dtype", obs_dtype, OBS_DTYPES))
 
 
-_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table", "move_table", "_code_base")
+_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base")
 
 
 class _SingleWorld:
@@ -584,16 +602,21 @@ class GridWorld(ABC):
         self._uses_joint_table = joint_table_entries(self.size, k) <= self.joint_table_limit
         check_memory(f"{type(self).__name__}(num_worlds={b}, size={self.size}, num_agents={k})", self.memory_estimate())
 
-        self.pos = np.zeros((b, k), dtype=np.int64)
+        # agent-major (K, B) copies keep the batched step's operations contiguous; without the joint table, pos is
+        # the (B, K) view of _pos_t
+        self._pos_t = None if self._uses_joint_table else np.zeros((k, b), dtype=np.int64)
+        self.pos = np.zeros((b, k), dtype=np.int64) if self._uses_joint_table else self._pos_t.T
         self.goal = np.zeros((b, k), dtype=np.int64)
+        self._goal_t = np.zeros((k, b), dtype=np.int64)
         self.steps = np.zeros(b, dtype=np.int64)
         self.obs = np.zeros((b, k, self.num_planes, self.size, self.size), dtype=self.obs_dtype)
+        self.obs.fill(0)  # commit the pages now: later writes to untouched pages would fault one page at a time
         self._plane_size = n_cells
         self._world_offset = np.arange(b)[:, None] * (k * self.num_planes * n_cells)
         self._observer_offset = (np.arange(k) * (self.num_planes * n_cells))[:, None]
         self._own_plane_base = self._world_offset + self._observer_offset[:, 0]
-        # per (world, agent): what turns a move code into the index of the reward table (see relative_rewards)
-        self._goal_offset = np.zeros((b, k), dtype=np.int64)
+        # per (agent, world): what turns a move code into the index of the reward table (see relative_rewards)
+        self._goal_offset_t = np.zeros((k, b), dtype=np.int64)
         # the joint-move table's row of every world's current and goal positions (when the table is used)
         self._row = np.zeros(b, dtype=np.int64)
         self._goal_row = np.zeros(b, dtype=np.int64)
@@ -620,15 +643,19 @@ class GridWorld(ABC):
         """Flat views of the state arrays, written through in the hot paths, and the shared tables; rebuilt after
         unpickling."""
         self._obs_flat = self.obs.reshape(-1)
+        if self._pos_t is not None:
+            self.pos = self._pos_t.T
         self._joint = joint_moves(self.size, self.num_agents) if self._uses_joint_table else None
         self._reward_table = relative_rewards(self.size, self.rewards)
         self.move_table = move_table(self.size)
+        self._move_flat = self.move_table.reshape(-1)
         self._code_base = padded_cells(self.size) * _CODES_PER_CELL  # the move code of staying, unmoved
 
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array, and the tables are shared and
         # large: drop them, rebuild on load
-        return {key: value for key, value in self.__dict__.items() if key not in _REBUILT_ON_LOAD}
+        views = _REBUILT_ON_LOAD if self._pos_t is None else (*_REBUILT_ON_LOAD, "pos")
+        return {key: value for key, value in self.__dict__.items() if key not in views}
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -722,9 +749,11 @@ class GridWorld(ABC):
         self._obs_flat[old_index] = 0
         self.pos[worlds] = pos
         self.goal[worlds] = goal
+        self._goal_t[:, worlds] = goal.T
         self.steps[worlds] = 0
         # a move code plus this offset is the reward-table entry of the agent's offset from its goal
-        self._goal_offset[worlds] = _CODES_PER_CELL * ((self.size - 1) * 2 * self.size - padded_cells(self.size)[goal])
+        offset = _CODES_PER_CELL * ((self.size - 1) * 2 * self.size - padded_cells(self.size)[goal])
+        self._goal_offset_t[:, worlds] = offset.T
         if self._scalar is not None:
             self._scalar = None
             self._after_single_world_steps()
@@ -748,26 +777,30 @@ class GridWorld(ABC):
         if self._scalar is not None:
             self._scalar = None
             self._after_single_world_steps()
-        prev_pos = self.pos
         joint = self._joint
+        actions_t = actions.T
         if joint is not None:
+            prev_pos = self.pos
             outcome = joint.outcome.take(actions.dot(joint.action_weights) + self._row, axis=0)
             k = self.num_agents
             self._row = row = outcome[:, 0]
-            self.pos = pos = outcome[:, 1 : 1 + k]
-            codes = outcome[:, 1 + k :]
+            self.pos = outcome[:, 1 : 1 + k]
+            codes_t = outcome[:, 1 + k :].T
             terminated = row == self._goal_row
         else:
-            self.pos = pos = apply_moves(self.move_table, prev_pos, actions)
-            codes = self._code_base.take(prev_pos) + (actions + actions) + (pos != prev_pos)
-            terminated = (pos == self.goal).all(axis=1)
-        agent_rewards = self._reward_table.take(codes + self._goal_offset)
+            prev_t = self._pos_t
+            prev_pos = prev_t.T
+            self._pos_t = pos_t = sequential_moves(self._move_flat, prev_t, actions_t)
+            self.pos = pos_t.T
+            codes_t = self._code_base.take(prev_t) + (actions_t + actions_t) + (pos_t != prev_t)
+            terminated = (pos_t == self._goal_t).all(axis=0)
+        rewards_t = self._reward_table.take(codes_t + self._goal_offset_t)
         self.steps = steps = self.steps + self._one
         truncated = (steps >= self._max_cycles) > terminated  # on bools, a > b is a & ~b in one operation
         self._write_step_obs(prev_pos)
-        # the team sum as team_reward computes it: float64 in agent order, rounded to float32
-        team_rewards = agent_rewards.sum(axis=1, dtype=np.float64).astype(np.float32)
-        return StepResult(agent_rewards, team_rewards, self.shared_reward, terminated, truncated, actions, codes)
+        # the team sum as team_reward computes it: exactly in float64 (any order), rounded once to float32
+        team_rewards = np.add.reduce(rewards_t, axis=0, dtype=np.float64).astype(np.float32)
+        return StepResult(rewards_t.T, team_rewards, self.shared_reward, terminated, truncated, actions, codes_t.T)
 
     def step_one(self, actions: list[int]) -> tuple[list[float], float, bool, bool]:
         """:meth:`step` for a world set of one world, in scalar Python over the same tables.
@@ -814,7 +847,7 @@ class GridWorld(ABC):
         world.tables = _scalar_tables(self.size, self.rewards)
         world.pos = self.pos[0].tolist()
         world.goal = self.goal[0].tolist()
-        world.offsets = self._goal_offset[0].tolist()
+        world.offsets = self._goal_offset_t[:, 0].tolist()
         world.steps = int(self.steps[0])
         self._single_world_state(world)
         return world
@@ -837,12 +870,27 @@ class GridWorld(ABC):
         pos = self.pos if worlds is None else self.pos[worlds]
         goal = self.goal if worlds is None else self.goal[worlds]
         w, k = pos.shape
-        state = np.zeros((w, 2 * k, self._plane_size), dtype=self.obs_dtype)
-        rows = np.arange(w)[:, None]
-        planes = 2 * np.arange(k)
-        state[rows, planes, pos] = 1
-        state[rows, planes + 1, goal] = 1
-        return state.reshape(w, 2 * k, self.size, self.size)
+        cells = self._plane_size
+        state = np.zeros((w, 2 * k, self.size, self.size), dtype=self.obs_dtype)
+        flat = state.reshape(-1)
+        base = np.arange(w)[:, None] * (2 * k * cells) + np.arange(0, 2 * k * cells, 2 * cells)
+        flat[base + pos] = 1
+        flat[base + cells + goal] = 1
+        return state
+
+    def observations(self, worlds: np.ndarray) -> np.ndarray:
+        """A new array of the current observations of ``worlds`` (W, K, C, size, size), written from their sparse
+        entries into fresh zeros (cheaper than copying the dense planes of large grids; equal to ``obs[worlds]``).
+
+        Args:
+            worlds: the W world indices.
+        """
+        index, values = self._obs_entries(worlds)
+        out = np.zeros((len(worlds), *self.obs.shape[1:]), dtype=self.obs_dtype)
+        world_size = out[0].size if len(worlds) else 0
+        local = index - self._world_offset[worlds][..., None] + (np.arange(len(worlds)) * world_size)[:, None, None]
+        out.reshape(-1)[local] = values
+        return out
 
     def positions(self) -> np.ndarray:
         """Return the (B, K, 2) int64 (row, col) of every agent."""

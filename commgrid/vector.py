@@ -84,7 +84,7 @@ class GridVectorEnv:
         if done.any():
             index = np.flatnonzero(done)
             info["final_index"] = index
-            info["final_obs"] = world.obs[index]
+            info["final_obs"] = world.observations(index)
             info["final_state"] = world.state(index)
             info["episode"] = {
                 "length": world.steps[index].copy(),

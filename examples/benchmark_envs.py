@@ -1,15 +1,19 @@
-"""Benchmark: env-steps per second of every face of the tasks, with and without the (noisy) channel.
+"""Benchmark: env-steps per second of every face of the tasks, and the ratios of issue 16 measured side by side.
 
 An env-step is one step of one world (all K agents act once). Actions and messages are sampled before the timed loop;
 the PettingZoo faces are driven through their full API (dicts in, five dicts out, reset when the episode ends).
 
+The ratios (K = 4 vs K = 2, 40×40 vs 10×10, noisy vs plain, N = 16384 vs 1024) are measured in one process with the
+two settings' runs interleaved, best of ``--repeats`` each, so that load from other processes hits both alike.
+
     python examples/benchmark_envs.py
-    python examples/benchmark_envs.py --steps 100000 --num-envs 1024
+    python examples/benchmark_envs.py --steps 30000 --repeats 5 --skip-faces
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,21 +26,36 @@ from wrappers import BitFlip, CommChannel, NoisyChannel, VectorCommChannel
 
 @dataclass
 class Args:
-    steps: int = 100_000
+    steps: int = 50_000
     """env-steps timed for the PettingZoo faces"""
-    batched_steps: int = 200
-    """batched steps timed for the batched faces (each steps every world)"""
+    batched_steps: int = 300
+    """batched steps timed for the batched faces (each steps every world; > 256 so that every world resets once)"""
     num_envs: int = 1024
     """N, worlds of the batched faces"""
+    large_num_envs: int = 16384
+    """N of the large-N ratio"""
     message_bits: int = 40
     """bits per agent per step on the channel"""
     repeats: int = 3
     """best of this many runs is reported"""
+    skip_faces: bool = False
+    """only print the ratios"""
+    skip_peers: bool = False
+    """do not measure MPE / VMAS even when installed"""
 
 
 def best_rate(run: Callable[[], float], repeats: int) -> float:
     """Best env-steps/s over ``repeats`` runs of ``run`` (which returns env-steps/s)."""
     return max(run() for _ in range(repeats))
+
+
+def side_by_side(runs: list[Callable[[], float]], repeats: int) -> list[float]:
+    """The best rate of each of ``runs``, their repeats interleaved (a, b, a, b, ...)."""
+    best = [0.0] * len(runs)
+    for _ in range(repeats):
+        for i, run in enumerate(runs):
+            best[i] = max(best[i], run())
+    return best
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -76,15 +95,15 @@ def timed_rollout(env, actions: list[dict]) -> float:
 def batched_rate(venv, steps: int, message_bits: int | None) -> float:
     rng = np.random.default_rng(0)
     n, k = venv.num_envs, venv.num_agents
-    moves = rng.integers(0, 5, (steps, n, k))
+    moves = rng.integers(0, 5, (8, n, k))
     bits = None if message_bits is None else rng.random((8, n, k, message_bits)) < 0.5
     venv.reset(seed=0)
     start = time.perf_counter()
     for t in range(steps):
         if bits is None:
-            venv.step(moves[t])
+            venv.step(moves[t % 8])
         else:
-            venv.step(moves[t], bits[t % 8])
+            venv.step(moves[t % 8], bits[t % 8])
     return steps * n / (time.perf_counter() - start)
 
 
@@ -104,15 +123,125 @@ def faces(task: type, noise: BitFlip, args: Args) -> list[tuple[str, Callable[[]
     ]
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# the ratios of issue 16
+# ---------------------------------------------------------------------------------------------------------------
+Run = tuple[str, Callable[[], float]]
+
+
+def ratio_pairs(args: Args) -> list[tuple[str, float, Run, Run]]:
+    """(what, target, (name, run) of the setting, (name, run) of its reference), all on HiddenGoal."""
+    task, n, bits, steps = commgrid.HiddenGoal, args.num_envs, args.message_bits, args.batched_steps
+    noise = BitFlip(0.1, 0.05)
+
+    def single(**kwargs):
+        return lambda: parallel_rate(task(**kwargs), args.steps, None)
+
+    def batched(num_envs=n, batched_steps=steps, **kwargs):
+        return lambda: batched_rate(commgrid.GridVectorEnv(task, num_envs, **kwargs), batched_steps, None)
+
+    def comm(noise=None):
+        return lambda: batched_rate(VectorCommChannel(commgrid.GridVectorEnv(task, n), bits, noise=noise), steps, bits)
+
+    large_steps = max(1, steps * n // args.large_num_envs) + 256  # every world resets once here too
+    return [
+        ("single world K=4 / K=2 (10x10)", 0.4, ("K=4", single(num_agents=4)), ("K=2", single())),
+        ("single world K=8 / K=2 (10x10)", 0.0, ("K=8", single(num_agents=8)), ("K=2", single())),
+        (f"batched N={n} K=4 / K=2 (10x10)", 0.5, ("K=4", batched(num_agents=4)), ("K=2", batched())),
+        (f"batched N={n} K=8 / K=2 (10x10)", 0.0, ("K=8", batched(num_agents=8)), ("K=2", batched())),
+        (f"batched N={n} 40x40 / 10x10 (K=2)", 0.5, ("40x40", batched(size=40)), ("10x10", batched())),
+        (f"batched N={n} 40x40 K=8 / 10x10 K=2", 0.0, ("40x40 K=8", batched(size=40, num_agents=8)),
+         ("10x10 K=2", batched())),
+        (f"batched N={n} + {noise!r} / plain env", 0.6, ("noisy comm", comm(noise)), ("plain", batched())),
+        (f"batched N={n} + {noise!r} / noise-free comm", 0.0, ("noisy comm", comm(noise)), ("comm", comm())),
+        (f"per world, N={args.large_num_envs} / N={n}", 0.85,
+         (f"N={args.large_num_envs}", batched(args.large_num_envs, large_steps)), (f"N={n}", batched())),
+    ]
+
+
+def bytes_per_world() -> list[tuple[str, str, int]]:
+    """Observation bytes per world (all agents' planes) for each dtype and a few settings."""
+    rows = []
+    for task in (commgrid.HiddenGoal, commgrid.CoordinatedSearch):
+        for size, k in ((10, 2), (40, 8)):
+            for dtype in commgrid.core.OBS_DTYPES:
+                world = task.world_class(1, size=size, num_agents=k, obs_dtype=dtype)
+                rows.append((f"{task.__name__} {size}x{size} K={k}", dtype, world.obs.nbytes))
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# peers, when installed
+# ---------------------------------------------------------------------------------------------------------------
+def peer_runs(args: Args) -> list[tuple[str, Callable[[], float]]]:
+    runs = []
+    if importlib.util.find_spec("mpe2") is not None:
+        from mpe2 import simple_speaker_listener_v4
+
+        runs.append(("MPE speaker-listener (ParallelEnv)",
+                     lambda: mpe_rate(simple_speaker_listener_v4, args.steps // 5)))
+    if importlib.util.find_spec("vmas") is not None:
+        runs.append((f"VMAS simple_speaker_listener, N={args.num_envs}",
+                     lambda: vmas_rate("simple_speaker_listener", args.num_envs, 100)))
+    return runs
+
+
+def mpe_rate(module, steps: int) -> float:
+    env = module.parallel_env(max_cycles=25, continuous_actions=False)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = [{agent: int(rng.integers(env.action_space(agent).n)) for agent in env.possible_agents}
+               for _ in range(steps)]
+    return timed_rollout(env, actions)
+
+
+def vmas_rate(scenario: str, num_envs: int, steps: int) -> float:
+    import torch
+    import vmas
+
+    torch.set_num_threads(1)
+    env = vmas.make_env(scenario, num_envs=num_envs, device="cpu", continuous_actions=False, seed=0)
+    env.reset()
+    actions = [[torch.randint(0, int(space.n), (num_envs,)) for space in env.action_space] for _ in range(8)]
+    start = time.perf_counter()
+    for t in range(steps):
+        env.step(actions[t % 8])
+    return steps * num_envs / (time.perf_counter() - start)
+
+
 def main(args: Args) -> None:
-    print(f"{'task':<18} {'face':<56} {'env-steps/s':>12}")
-    for name, noise in (("HiddenGoal", BitFlip(0.1, 0.05)), ("CoordinatedSearch", BitFlip(0.02, 0.01))):
-        for face, run in faces(getattr(commgrid, name), noise, args):
-            print(f"{name:<18} {face:<56} {best_rate(run, args.repeats):>12,.0f}", flush=True)
+    if not args.skip_faces:
+        print(f"{'task':<18} {'face':<56} {'env-steps/s':>12} {'us/step':>9}")
+        for name, noise in (("HiddenGoal", BitFlip(0.1, 0.05)), ("CoordinatedSearch", BitFlip(0.02, 0.01))):
+            for face, run in faces(getattr(commgrid, name), noise, args):
+                rate = best_rate(run, args.repeats)
+                print(f"{name:<18} {face:<56} {rate:>12,.0f} {1e6 / rate:>9.3f}", flush=True)
+        print()
+    print(f"{'ratio (HiddenGoal, side by side)':<52} {'setting':>14} {'reference':>14} {'ratio':>7} {'target':>7}")
+    for what, target, (_, run), (_, reference) in ratio_pairs(args):
+        rate, reference_rate = side_by_side([run, reference], args.repeats)
+        print(f"{what:<52} {rate:>14,.0f} {reference_rate:>14,.0f} {rate / reference_rate:>7.2f} "
+              f"{f'>= {target}' if target else '':>7}", flush=True)
+    print()
+    print(f"{'observation bytes per world':<40} {'dtype':>8} {'bytes':>10}")
+    for setting, dtype, nbytes in bytes_per_world():
+        print(f"{setting:<40} {dtype:>8} {nbytes:>10,}")
+    if not args.skip_peers:
+        runs = peer_runs(args)
+        print()
+        if not runs:
+            print("peers: neither mpe2 nor vmas is installed; skipped")
+        for name, run in runs:
+            rate = best_rate(run, args.repeats)
+            print(f"{'peer':<18} {name:<56} {rate:>12,.0f} {1e6 / rate:>9.3f}", flush=True)
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     for name, default in vars(Args()).items():
-        parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
+        flag = f"--{name.replace('_', '-')}"
+        if isinstance(default, bool):
+            parser.add_argument(flag, action="store_true")
+        else:
+            parser.add_argument(flag, type=type(default), default=default)
     main(Args(**vars(parser.parse_args())))

@@ -259,3 +259,19 @@ def test_bad_observation_dtype():
         HiddenGoalWorld(1, obs_dtype="float64")
     with pytest.raises(TypeError, match="obs_dtype"):
         HiddenGoalWorld(1, obs_dtype=3)
+
+
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+def test_observations_of_some_worlds_equal_the_live_planes(world_class):
+    world = world_class(6, size=5, num_agents=3, max_cycles=10)
+    rng = np.random.default_rng(0)
+    world.reset(rng)
+    for _ in range(30):
+        world.step(rng.integers(0, 5, (6, 3)))
+        for worlds in (np.arange(6), np.array([4, 1]), np.array([], dtype=np.int64)):
+            np.testing.assert_array_equal(world.observations(worlds), world.obs[worlds])
+            state = world.state(worlds)
+            for m, w in enumerate(worlds):
+                for i in range(3):
+                    assert state[m, 2 * i].reshape(-1).nonzero()[0].tolist() == [world.pos[w, i]]
+                    assert state[m, 2 * i + 1].reshape(-1).nonzero()[0].tolist() == [world.goal[w, i]]
