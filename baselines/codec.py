@@ -17,16 +17,16 @@ generator, so nothing but the bits crosses the channel.
 from __future__ import annotations
 
 import math
-import operator
 
 import numpy as np
 import torch
+
+from wrappers._checks import check_int, check_seed
 
 DITHER_STREAM = 1
 PERMUTATION_STREAM = 2
 GUMBEL_STREAM = 3
 
-_UINT64_MASK = (1 << 64) - 1
 _GOLDEN_GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _MIX_MULTIPLIER_1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX_MULTIPLIER_2 = np.uint64(0x94D049BB133111EB)
@@ -40,19 +40,6 @@ def _mix64(x: np.ndarray) -> np.ndarray:
     x = x ^ (x >> np.uint64(27))
     x = x * _MIX_MULTIPLIER_2
     return x ^ (x >> np.uint64(31))
-
-
-def _check_int(value: object, name: str, minimum: int) -> int:
-    """Return ``value`` as a Python int, raising TypeError if it is not an integer and ValueError if below minimum."""
-    if isinstance(value, bool):
-        raise TypeError(f"{name} must be an integer, got {value!r}")
-    try:
-        integer = operator.index(value)
-    except TypeError:
-        raise TypeError(f"{name} must be an integer, got {value!r}") from None
-    if integer < minimum:
-        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
-    return integer
 
 
 def _counter_array(value: object, name: str) -> np.ndarray:
@@ -104,10 +91,9 @@ class SharedKey:
     """
 
     def __init__(self, seed: int):
-        seed = _check_int(seed, "seed", 0)
-        if seed > _UINT64_MASK:
-            raise ValueError(f"seed must be < 2**64, got {seed!r}")
-        self.seed = seed
+        if seed is None:
+            raise TypeError("seed must be an int in [0, 2**64 - 1], got None")
+        self.seed = check_seed("seed", seed)
         self._seed_state = _mix64(np.asarray([seed], dtype=np.uint64) + _GOLDEN_GAMMA)[0]
 
     def __repr__(self) -> str:
@@ -171,8 +157,8 @@ class SharedKey:
     def _grid_hash(self, episode, step, num_senders: int, num_elements: int, stream: int, num_indices: int = 0):
         """Hash over the grid (N, K, L) or, when num_indices > 0, (N, K, L, num_indices)."""
         episodes, steps = _episode_step_arrays(episode, step)
-        num_senders = _check_int(num_senders, "num_senders", 1)
-        num_elements = _check_int(num_elements, "num_elements", 1)
+        num_senders = check_int("num_senders", num_senders, 1)
+        num_elements = check_int("num_elements", num_elements, 1)
         extra = (1,) if num_indices else ()
         index = np.arange(num_indices).reshape(1, 1, 1, -1) if num_indices else 0
         return self.hash(
@@ -233,7 +219,7 @@ class SharedKey:
             >>> sorted(perm[0, 0, 0].tolist())
             [0, 1, 2, 3]
         """
-        levels = _check_int(levels, "levels", 2)
+        levels = check_int("levels", levels, 2)
         hashed = self._grid_hash(episode, step, num_senders, num_elements, PERMUTATION_STREAM, levels)
         return torch.from_numpy(np.argsort(hashed, axis=-1, kind="stable").astype(np.int64))
 
@@ -257,7 +243,7 @@ class SharedKey:
             >>> tuple(g.shape), bool(torch.isfinite(g).all())
             ((2, 2, 3, 4), True)
         """
-        levels = _check_int(levels, "levels", 2)
+        levels = check_int("levels", levels, 2)
         hashed = self._grid_hash(episode, step, num_senders, num_elements, GUMBEL_STREAM, levels)
         open_uniforms = ((hashed >> np.uint64(12)).astype(np.float64) * 2.0 + 1.0) * 2.0**-53
         return torch.from_numpy((-np.log(-np.log(open_uniforms))).astype(np.float32))
@@ -300,12 +286,12 @@ def bits_per_symbol(levels: int) -> int:
         >>> [bits_per_symbol(m) for m in (2, 10, 16, 17)]
         [1, 4, 4, 5]
     """
-    levels = _check_int(levels, "levels", 2)
+    levels = check_int("levels", levels, 2)
     return (levels - 1).bit_length()
 
 
 def _check_bits_per_symbol(value: int) -> int:
-    value = _check_int(value, "bits_per_symbol", 1)
+    value = check_int("bits_per_symbol", value, 1)
     if value > _MAX_BITS_PER_SYMBOL:
         raise ValueError(f"bits_per_symbol must be <= {_MAX_BITS_PER_SYMBOL}, got {value!r}")
     return value
@@ -365,7 +351,7 @@ def bits_to_symbols(bits, bits_per_symbol: int, num_elements: int) -> np.ndarray
         [1, 12]
     """
     width = _check_bits_per_symbol(bits_per_symbol)
-    num_elements = _check_int(num_elements, "num_elements", 1)
+    num_elements = check_int("num_elements", num_elements, 1)
     if isinstance(bits, torch.Tensor):
         bits = bits.detach().cpu().numpy()
     array = np.asarray(bits)
@@ -401,7 +387,7 @@ def saturate_symbols(symbols: torch.Tensor, levels: int) -> torch.Tensor:
         >>> saturate_symbols(torch.tensor([3, 9, 12, 15]), 10).tolist()
         [3, 9, 9, 9]
     """
-    levels = _check_int(levels, "levels", 2)
+    levels = check_int("levels", levels, 2)
     symbols = torch.as_tensor(symbols)
     if symbols.dtype.is_floating_point or symbols.dtype == torch.bool or symbols.dtype.is_complex:
         raise TypeError(f"symbols must be an integer tensor, got {symbols.dtype}")
@@ -435,7 +421,7 @@ class DitheredQuantizer:
     """
 
     def __init__(self, levels: int):
-        self.levels = _check_int(levels, "levels", 2)
+        self.levels = check_int("levels", levels, 2)
         self.delta = 1.0 / (self.levels - 1)
         self.bits_per_symbol = bits_per_symbol(self.levels)
 
@@ -504,7 +490,7 @@ class RotationCodec:
     """
 
     def __init__(self, levels: int, encrypt: bool = True):
-        levels = _check_int(levels, "levels", 2)
+        levels = check_int("levels", levels, 2)
         if levels & (levels - 1):
             raise ValueError(f"levels must be a power of two for the rotation codec, got {levels!r}")
         self.levels = levels

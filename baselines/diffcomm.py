@@ -4,38 +4,59 @@ Within a rollout of T steps, receiver j's message input at t+1 is the estimator'
 output at t, and it stays in the autograd graph, so the policy loss backpropagates through the messages across agents
 and time (the message entering a rollout is a detached constant). The discrete estimators really send their bits
 through the env's channel, noise included: the trainer encodes, the env carries and corrupts, the trainer decodes.
+The ``reinforce`` estimator (the paper's RCL) instead samples its bits and trains them by REINFORCE with the
+receivers' advantage one step later (:meth:`DiffComm.receiver_credit`).
+
+A checkpoint (:meth:`DiffComm.save`) holds everything a run needs to continue exactly as if never interrupted:
+weights, optimiser state, counters, the torch generators, the env's worlds and numpy generators
+(:mod:`baselines.snapshot`) and the rollout carry-over (observations, messages in flight, recurrent state).
 """
 
 from __future__ import annotations
 
 import collections
+import inspect
+import json
 import math
-import numbers
+import os
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3.common.logger import Logger, configure
 from torch import nn
 
 import commgrid
-from baselines.codec import SharedKey, bits_per_symbol
-from baselines.estimators import KeyContext, MessageEstimator, make_estimator
+from baselines.callbacks import as_callback
+from baselines.checkpoint import load_checkpoint, save_checkpoint
+from baselines.codec import SharedKey
+from baselines.estimators import KeyContext, MessageEstimator, estimator_arguments, make_estimator
+from baselines.logger import TrainingLogger, make_logger
 from baselines.networks import Actor, CentralCritic, NetworkConfig, network_config
+from baselines.snapshot import capture_state, restore_state
 from baselines.threads import torch_threads
 from commgrid.state import vantage_plane_index
+from wrappers._checks import check_int, check_real, check_seed, positive_int
 from wrappers.noise import noise_from_config, noise_to_config
 from wrappers.routing import route, sender_index
 from wrappers.vector import VectorCommChannel
 
 __all__ = ["DiffComm"]
 
+
+def _check_bool(name: str, value: object) -> bool:
+    if not isinstance(value, bool | np.bool_):
+        raise TypeError(f"{name} must be a bool, got {value!r} of type {type(value).__name__}")
+    return bool(value)
+
 EPISODE_STATS_WINDOW = 100
 EXECUTION_STREAM = 1  # mixed with the seed for predict()'s sampling
+CHECKPOINT_KIND = "DiffComm"
+# constructor arguments that shape the env or the messages: changing one on load starts the env afresh
+_RUN_ARGUMENTS = frozenset({"n_envs", "env_kwargs", "estimator", "message_length", "levels", "estimator_kwargs",
+                            "seed", "network", "recurrent"})
 
 
 @dataclass
@@ -53,6 +74,8 @@ class Rollout:
         last_values: (N, K) value of the state after the rollout.
         sent_bits: (T, N, K, bits) what was put on the channel, or None.
         received_bits: (T, N, K, (K-1)·bits) what arrived, or None.
+        message_log_probs: (T, N, K) log p(bits_t) of the sampled bits, in the graph (``reinforce`` only).
+        message_entropies: (T, N, K) entropies of the bits' distributions (``reinforce`` only).
     """
 
     log_probs: torch.Tensor
@@ -65,6 +88,8 @@ class Rollout:
     last_values: torch.Tensor
     sent_bits: np.ndarray | None
     received_bits: np.ndarray | None
+    message_log_probs: torch.Tensor | None = None
+    message_entropies: torch.Tensor | None = None
 
 
 @dataclass
@@ -91,9 +116,10 @@ class DiffComm:
         env: a comm env id (e.g. ``"commgrid/HiddenGoalComm-v0"``, built with ``n_envs`` worlds) or a
             :class:`wrappers.VectorCommChannel`.
         estimator: "dither" (the paper's noise-free codec), "noisy_dither" (noise-tolerant, encrypted), "real",
-            "none", "gumbel" or "dru", or a :class:`~baselines.estimators.MessageEstimator`.
+            "none", "gumbel", "dru" or "reinforce" (the paper's RCL: sampled bits trained by REINFORCE), or a
+            :class:`~baselines.estimators.MessageEstimator` (any key of ``baselines.estimators.ESTIMATORS``).
         message_length: L, message elements per agent.
-        levels: |M|, symbols per element (discrete estimators).
+        levels: |M|, symbols per element (discrete estimators; ``reinforce`` sends L·ceil(log2 |M|) bits).
         n_envs: N, worlds stepped together (when ``env`` is an id).
         n_steps: T, rollout length; gradients flow through messages within it.
         gamma: discount.
@@ -108,7 +134,8 @@ class DiffComm:
         normalize_advantage: standardise the advantages of each rollout.
         network: "default", "paper" (the original sizes), "tiny", or a :class:`~baselines.networks.NetworkConfig`.
         recurrent: GRU actor; None chooses it for the search task.
-        seed: seeds the env, the channel key, the initial weights and action sampling; None draws one.
+        seed: seeds the env, the channel key, the initial weights and action sampling: None (draws one) or an int in
+            [0, 2**64 - 1].
         num_threads: torch threads while learning (1 measured fastest for these networks on 2 cores).
         verbose: 0 silent, 1 log to stdout.
         tensorboard_log: folder for tensorboard and csv logs.
@@ -150,51 +177,53 @@ class DiffComm:
         env_kwargs: dict | None = None,
         estimator_kwargs: dict | None = None,
     ) -> None:
+        self.n_steps = positive_int("n_steps", n_steps)
+        self.num_threads = positive_int("num_threads", num_threads)
+        self.gamma = check_real("gamma", gamma, 0.0, 1.0)
+        self.gae_lambda = check_real("gae_lambda", gae_lambda, 0.0, 1.0)
+        self.ent_coef = check_real("ent_coef", ent_coef, minimum=0.0)
+        self.vf_coef = check_real("vf_coef", vf_coef, minimum=0.0)
+        self.learning_rate = check_real("learning_rate", learning_rate, minimum=0.0, exclusive_minimum=True)
+        self.critic_learning_rate = (
+            2 * self.learning_rate if critic_learning_rate is None
+            else check_real("critic_learning_rate", critic_learning_rate, minimum=0.0, exclusive_minimum=True)
+        )
+        self.lr_decay = check_real("lr_decay", lr_decay, minimum=0.0)
+        self.max_grad_norm = check_real("max_grad_norm", max_grad_norm, minimum=0.0, exclusive_minimum=True)
+        self.normalize_advantage = _check_bool("normalize_advantage", normalize_advantage)
+        self.verbose = check_int("verbose", verbose, minimum=0)
+        if tensorboard_log is not None and not isinstance(tensorboard_log, str | os.PathLike):
+            raise TypeError(f"tensorboard_log must be a folder path or None, got {tensorboard_log!r}")
+        self.tensorboard_log = None if tensorboard_log is None else os.fspath(tensorboard_log)
+        seed = check_seed("seed", seed)
+        self.seed = int(np.random.SeedSequence().entropy % 2**31) if seed is None else seed
+        for name, value in (("env_kwargs", env_kwargs), ("estimator_kwargs", estimator_kwargs)):
+            if value is not None and not isinstance(value, dict):
+                raise TypeError(f"{name} must be a dict or None, got {value!r}")
         if isinstance(estimator, str):
             estimator = make_estimator(estimator, message_length, levels, **(estimator_kwargs or {}))
         if not isinstance(estimator, MessageEstimator):
             raise TypeError(f"estimator must be a name or a MessageEstimator, got {estimator!r}")
         self.estimator = estimator
+        self.network = network_config(network)
         self.env_id = env if isinstance(env, str) else None
         self.env_kwargs = dict(env_kwargs or {})
         self.env = self._make_env(env, n_envs)
         self.n_envs = self.env.num_envs
-        for name, value in (("n_steps", n_steps), ("num_threads", num_threads)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        for name, value in (("gamma", gamma), ("gae_lambda", gae_lambda)):
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        self.n_steps = n_steps
-        self.gamma = float(gamma)
-        self.gae_lambda = float(gae_lambda)
-        self.ent_coef = float(ent_coef)
-        self.vf_coef = float(vf_coef)
-        self.learning_rate = float(learning_rate)
-        self.critic_learning_rate = float(2 * learning_rate if critic_learning_rate is None else critic_learning_rate)
-        if isinstance(lr_decay, bool) or not isinstance(lr_decay, numbers.Real):
-            raise TypeError(f"lr_decay must be a real number, got {lr_decay!r}")
-        if not 0.0 <= lr_decay < math.inf:
-            raise ValueError(f"lr_decay must be a finite number >= 0, got {lr_decay!r}")
-        self.lr_decay = float(lr_decay)
-        self.max_grad_norm = float(max_grad_norm)
-        self.normalize_advantage = bool(normalize_advantage)
-        self.network = network_config(network)
         world = self.env.venv.world
-        self.recurrent = isinstance(world, commgrid.CoordinatedSearchWorld) if recurrent is None else bool(recurrent)
-        self.seed = int(np.random.SeedSequence().entropy % 2**31) if seed is None else int(seed)
-        self.num_threads = num_threads
-        self.verbose = verbose
-        self.tensorboard_log = tensorboard_log
+        if recurrent is not None:
+            recurrent = _check_bool("recurrent", recurrent)
+        self.recurrent = isinstance(world, commgrid.CoordinatedSearchWorld) if recurrent is None else recurrent
         self.num_timesteps = 0
         self.num_episodes = 0
-        self._logger: Logger | None = None
+        self._logger: TrainingLogger | None = None
         self._setup_model()
 
     # ------------------------------------------------------------------------------------------------ setup
     def _make_env(self, env: str | VectorCommChannel, n_envs: int) -> VectorCommChannel:
         bits = self.estimator.bits if self.estimator.uses_bit_channel else None
         if isinstance(env, str):
+            n_envs = positive_int("n_envs", n_envs)
             if env not in commgrid.COMM_ENV_IDS:
                 raise ValueError(f"env must be one of the comm ids {list(commgrid.COMM_ENV_IDS)}, got {env!r}")
             kwargs = dict(self.env_kwargs)
@@ -237,6 +266,7 @@ class DiffComm:
         self._others = torch.from_numpy(sender_index(k).astype(np.int64))
         self._episode_stats: collections.deque = collections.deque(maxlen=EPISODE_STATS_WINDOW)
         self._last_obs: dict[str, np.ndarray] | None = None
+        self._silence = np.zeros((self.n_envs, k, self.env.message_bits), dtype=bool)
 
     def _reset_env(self) -> None:
         n, k = self.n_envs, self.num_agents
@@ -246,7 +276,6 @@ class DiffComm:
         self._hidden = torch.zeros(n * k, self.network.hidden) if self.recurrent else None
         self._episode = np.arange(n, dtype=np.int64)
         self._step = np.zeros(n, dtype=np.int64)
-        self._silence = np.zeros((n, k, self.env.message_bits), dtype=bool)
 
     # ------------------------------------------------------------------------------------------------ rollouts
     def _vantage(self, state: np.ndarray) -> torch.Tensor:
@@ -280,7 +309,8 @@ class DiffComm:
             self._reset_env()
         n, k, est = self.n_envs, self.num_agents, self.estimator
         log_probs, entropies, states, actions_taken, rewards, dones, bootstrap = [], [], [], [], [], [], []
-        sent_log, received_log = [], []
+        sent_log, received_log, message_log_probs, message_entropies = [], [], [], []
+        scored = getattr(est, "score_function", False)
         obs = self._last_obs
         messages_in, hidden = self._messages_in, self._hidden
         for _ in range(self.n_steps):
@@ -294,6 +324,9 @@ class DiffComm:
             states.append(self._vantage(self.env.venv.state()))
             ctx = KeyContext(self.key, self._episode, self._step, training=True, generator=self.generator)
             bits = est.encode(z, ctx)
+            if scored:
+                message_log_probs.append(est.log_prob(z, bits))
+                message_entropies.append(est.entropy(z))
             action_array = actions.reshape(n, k).numpy()
             next_obs, reward, terminated, truncated, info = self.env.step(
                 action_array, self._silence if bits is None else bits
@@ -345,6 +378,8 @@ class DiffComm:
             last_values=last_values,
             sent_bits=np.stack(sent_log) if sent_log else None,
             received_bits=np.stack(received_log) if received_log else None,
+            message_log_probs=torch.stack(message_log_probs) if scored else None,
+            message_entropies=torch.stack(message_entropies) if scored else None,
         )
 
     def _record_episodes(self, episode: dict) -> None:
@@ -371,11 +406,40 @@ class DiffComm:
     def _learning_rate_scale(self) -> float:
         return 1.0 / math.sqrt(1.0 + self.lr_decay * self.num_episodes)
 
-    def train(self, rollout: Rollout) -> dict[str, float]:
-        """One gradient step on the rollout: policy gradient through the messages, critic regression, entropy."""
-        scale = self._learning_rate_scale()
-        actor_group, critic_group = self.optimizer.param_groups
-        actor_group["lr"], critic_group["lr"] = self.learning_rate * scale, self.critic_learning_rate * scale
+    @staticmethod
+    def receiver_credit(advantages: torch.Tensor, dones: torch.Tensor) -> torch.Tensor:
+        """What REINFORCE credits the bits sent at each step with: the receivers' advantages one step later.
+
+        The bits agent i sends at t reach its partners' observations at t+1 and act through their actions there, so
+        they are credited with ``Σ_{j≠i} A_j(t+1)``. Bits sent on the last step of an episode (``dones[t]``) are
+        never received and get 0; bits sent on the last step of the rollout have no receiver step in it and are
+        dropped (the credit covers steps 0..T-2), a fraction 1/T of the messages.
+
+        Args:
+            advantages: (T, N, K) advantages of every agent's action.
+            dones: (T, N) bool, the world's episode ended at t.
+
+        Returns:
+            (T-1, N, K) credit of the bits sent at steps 0..T-2.
+
+        Example:
+            >>> advantages = torch.tensor([[[1.0, 2.0]], [[3.0, 4.0]], [[5.0, 6.0]]])
+            >>> DiffComm.receiver_credit(advantages, torch.tensor([[False], [True], [False]])).tolist()
+            [[[4.0, 3.0]], [[0.0, 0.0]]]
+        """
+        later = advantages[1:]
+        credit = later.sum(-1, keepdim=True) - later
+        return credit * (~dones[:-1]).to(advantages.dtype)[..., None]
+
+    def loss(self, rollout: Rollout) -> tuple[torch.Tensor, dict[str, float]]:
+        """The rollout's loss: policy gradient (through the messages), critic regression, entropy bonuses, and for
+        ``reinforce`` the bits' REINFORCE term ``−Σ log p(bits_t)·A_receiver(t+1)`` (:meth:`receiver_credit`).
+
+        Every term is a mean over the T·N·K agent-steps.
+
+        Returns:
+            ``(loss, stats)``.
+        """
         values = self._values(rollout.states, rollout.other_actions)
         advantages = self._advantages(values, rollout)
         returns = advantages + values.detach()
@@ -385,17 +449,27 @@ class DiffComm:
         value_loss = nn.functional.mse_loss(values, returns)
         entropy = rollout.entropies.mean()
         loss = policy_loss + self.vf_coef * value_loss - self.ent_coef * entropy
+        stats = {"train/policy_loss": policy_loss.item(), "train/value_loss": value_loss.item(),
+                 "train/entropy": entropy.item()}
+        if rollout.message_log_probs is not None:
+            credit = self.receiver_credit(advantages, rollout.dones)
+            message_loss = -(rollout.message_log_probs[:-1] * credit).sum() / rollout.message_log_probs.numel()
+            message_entropy = rollout.message_entropies.mean()
+            loss = loss + message_loss - self.estimator.entropy_coef * message_entropy
+            stats.update({"train/message_loss": message_loss.item(), "train/message_entropy": message_entropy.item()})
+        return loss, stats
+
+    def train(self, rollout: Rollout) -> dict[str, float]:
+        """One gradient step on the rollout's :meth:`loss`, at the learning rates of the schedule."""
+        scale = self._learning_rate_scale()
+        actor_group, critic_group = self.optimizer.param_groups
+        actor_group["lr"], critic_group["lr"] = self.learning_rate * scale, self.critic_learning_rate * scale
+        loss, stats = self.loss(rollout)
         self.optimizer.zero_grad()
         loss.backward()
         grad_norm = nn.utils.clip_grad_norm_([*self.actor.parameters(), *self.critic.parameters()], self.max_grad_norm)
         self.optimizer.step()
-        stats = {
-            "train/policy_loss": policy_loss.item(),
-            "train/value_loss": value_loss.item(),
-            "train/entropy": entropy.item(),
-            "train/grad_norm": float(grad_norm),
-            "train/learning_rate": actor_group["lr"],
-        }
+        stats.update({"train/grad_norm": float(grad_norm), "train/learning_rate": actor_group["lr"]})
         stats.update(self._message_stats(rollout))
         return stats
 
@@ -404,7 +478,7 @@ class DiffComm:
             return {"train/message_bit_entropy": 0.0, "train/corrupted_symbol_fraction": 0.0}
         p = rollout.sent_bits.reshape(-1, rollout.sent_bits.shape[-1]).mean(axis=0).clip(1e-12, 1 - 1e-12)
         bit_entropy = float(np.mean(-(p * np.log2(p) + (1 - p) * np.log2(1 - p))))
-        width = bits_per_symbol(self.estimator.levels) if self.estimator.levels else 1
+        width = self.estimator.symbol_bits
         sent = route(rollout.sent_bits)
         received = rollout.received_bits.reshape(sent.shape)
         wrong = (sent != received).reshape(*sent.shape[:-1], -1, width).any(axis=-1)
@@ -412,63 +486,101 @@ class DiffComm:
 
     def learn(
         self,
-        total_timesteps: int,
-        callback: Callable[[DiffComm], bool | None] | None = None,
+        total_timesteps: int | None = None,
+        callback: Any = None,
         progress_bar: bool = False,
         log_interval: int = 10,
         reset_num_timesteps: bool = True,
+        total_episodes: int | None = None,
     ) -> DiffComm:
-        """Train for ``total_timesteps`` env-steps (world-steps, all agents of a world stepping once).
+        """Train for ``total_timesteps`` env-steps or ``total_episodes`` episodes, whichever comes first.
+
+        Both budgets count from where this call starts and are checked after every update (one rollout of N·T
+        env-steps and one gradient step), so training stops at the first update that reaches either.
 
         Args:
-            total_timesteps: env-steps to collect; rounded up to whole rollouts of N·T.
-            callback: called as ``callback(model)`` after every update; returning False stops training.
+            total_timesteps: env-steps (world-steps, all agents of a world stepping once) to collect; rounded up to
+                whole rollouts of N·T.
+            callback: called after every update: ``callback(model)``, or an SB3-style callback object (``on_step()``,
+                e.g. a ``BaseCallback``), or a list of them (see :mod:`baselines.callbacks`); False stops training.
             progress_bar: show a tqdm progress bar.
             log_interval: updates between logger dumps.
-            reset_num_timesteps: start counting from zero.
+            reset_num_timesteps: start counting env-steps from zero (False continues the count, as after
+                :meth:`load`; the episode count always continues).
+            total_episodes: finished training episodes (over all worlds) to train for; the last update may finish a
+                few more (at most one rollout's worth).
 
         Returns:
             self.
+
+        Raises:
+            ValueError: if neither budget is given, or one is not positive.
         """
-        if isinstance(total_timesteps, bool) or not isinstance(total_timesteps, int) or total_timesteps < 1:
-            raise ValueError(f"total_timesteps must be a positive int, got {total_timesteps!r}")
+        if total_timesteps is None and total_episodes is None:
+            raise ValueError("learn() needs a budget: total_timesteps or total_episodes")
+        if total_timesteps is not None:
+            total_timesteps = positive_int("total_timesteps", total_timesteps)
+        if total_episodes is not None:
+            total_episodes = positive_int("total_episodes", total_episodes)
+        log_interval = positive_int("log_interval", log_interval)
         if reset_num_timesteps:
             self.num_timesteps = 0
-        logger = self._get_logger()
-        bar = None
-        if progress_bar:
-            from tqdm.auto import tqdm
+        target_steps = None if total_timesteps is None else self.num_timesteps + total_timesteps
+        target_episodes = None if total_episodes is None else self.num_episodes + total_episodes
 
-            bar = tqdm(total=total_timesteps, unit="step", desc=f"DiffComm[{self.estimator.name}]")
-        start, start_steps = time.perf_counter(), self.num_timesteps
-        target = self.num_timesteps + total_timesteps
+        def reached() -> bool:
+            return (target_steps is not None and self.num_timesteps >= target_steps) or (
+                target_episodes is not None and self.num_episodes >= target_episodes)
+
+        logger = self.logger
+        callback = as_callback(callback)
+        bar = self._progress_bar(total_timesteps, total_episodes) if progress_bar else None
+        start, start_steps, start_episodes = time.perf_counter(), self.num_timesteps, self.num_episodes
         updates = 0
         try:
+            if callback is not None:
+                callback.start(self, {"self": self, "total_timesteps": total_timesteps,
+                                      "total_episodes": total_episodes})
             with torch_threads(self.num_threads):
-                while self.num_timesteps < target:
+                while not reached():
                     stats = self.train(self.collect_rollouts())
                     updates += 1
                     if bar is not None:
-                        bar.update(self.n_envs * self.n_steps)
-                    if updates % log_interval == 0 or self.num_timesteps >= target:
+                        bar.update(self.num_timesteps - start_steps - bar.n if total_timesteps is not None
+                                   else self.num_episodes - start_episodes - bar.n)
+                    if updates % log_interval == 0 or reached():
                         fps = (self.num_timesteps - start_steps) / (time.perf_counter() - start)
                         self._log(logger, stats, fps)
-                    if callback is not None and callback(self) is False:
+                    if callback is not None and not callback.step(self, {"self": self, "stats": stats}):
                         break
         finally:
+            if callback is not None:
+                callback.end()
             if bar is not None:
                 bar.close()
         return self
 
-    def _get_logger(self) -> Logger:
+    def _progress_bar(self, total_timesteps: int | None, total_episodes: int | None) -> Any:
+        from tqdm.auto import tqdm
+
+        if total_timesteps is not None:
+            return tqdm(total=total_timesteps, unit="step", desc=f"DiffComm[{self.estimator.name}]")
+        return tqdm(total=total_episodes, unit="episode", desc=f"DiffComm[{self.estimator.name}]")
+
+    @property
+    def logger(self) -> TrainingLogger:
+        """The logger (stable-baselines3's for a ``tensorboard_log`` folder, else a stdout table or nothing)."""
         if self._logger is None:
-            formats = (["stdout"] if self.verbose else []) + (["csv", "tensorboard"] if self.tensorboard_log else [])
-            self._logger = configure(self.tensorboard_log, formats)
+            self._logger = make_logger(self.tensorboard_log, self.verbose)
         return self._logger
 
-    def set_logger(self, logger: Logger) -> None:
-        """Log to an SB3 ``Logger`` of your own."""
+    def set_logger(self, logger: TrainingLogger) -> None:
+        """Log to a logger of your own (an SB3 ``Logger`` or anything with ``record`` and ``dump``)."""
         self._logger = logger
+
+    def get_env(self) -> VectorCommChannel:
+        """The training env (SB3's name, for callbacks)."""
+        return self.env
 
     def episode_statistics(self) -> dict[str, float]:
         """Mean length, team return and success rate of the last 100 finished training episodes."""
@@ -481,7 +593,7 @@ class DiffComm:
             "rollout/success_rate": float(successes.mean()),
         }
 
-    def _log(self, logger: Logger, stats: dict[str, float], fps: float) -> None:
+    def _log(self, logger: TrainingLogger, stats: dict[str, float], fps: float) -> None:
         for key, value in {**self.episode_statistics(), **stats}.items():
             logger.record(key, value)
         logger.record("time/episodes", self.num_episodes)
@@ -532,11 +644,11 @@ class DiffComm:
         first = state.step == 0
         previous = KeyContext(self.key, state.episode, np.maximum(state.step - 1, 0), training=False)
         if est.uses_bit_channel:
-            placeholder = est.head(torch.ones(n, k, est.output_dim))
-            messages_in = est.decode(placeholder, np.asarray(obs["messages"], dtype=bool), previous)
+            messages_in = est.decode_bits(np.asarray(obs["messages"], dtype=bool), previous)
+        elif state.sent is not None:
+            messages_in = est.decode(state.sent, None, previous)
         else:
-            sent = state.sent if state.sent is not None else est.head(torch.ones(n, k, est.output_dim))
-            messages_in = est.decode(sent, None, previous)
+            messages_in = torch.zeros(n, k, (k - 1) * est.input_dim)
         keep = torch.from_numpy(~first).to(torch.float32)
         messages_in = messages_in * keep[:, None, None]
         hidden = state.hidden
@@ -548,70 +660,150 @@ class DiffComm:
                                          messages_in.reshape(n * k, -1), hidden)
         actions = logits.argmax(-1) if deterministic else self._sample(logits, self.execution_generator)
         z = est.head(raw.reshape(n, k, -1))
-        bits = est.encode(z, KeyContext(self.key, state.episode, state.step, training=False))
+        generator = None if deterministic else self.execution_generator
+        bits = est.encode(z, KeyContext(self.key, state.episode, state.step, training=False, generator=generator))
         message = np.zeros((n, k, self.env.message_bits), dtype=bool) if bits is None else bits
         new_state = ExecutionState(state.episode.copy(), state.step + 1, hidden, z)
         return {"action": actions.reshape(n, k).numpy().astype(np.int64), "message": message}, new_state
 
     # ------------------------------------------------------------------------------------------------ persistence
     def _config(self) -> dict[str, Any]:
-        est = self.estimator
-        return {
-            "env_id": self.env_id,
-            "env_kwargs": {key: noise_to_config(value) if key == "noise" else value
-                           for key, value in self.env_kwargs.items()},
-            "estimator": est.name,
-            "message_length": est.message_length,
-            "levels": est.levels if est.levels is not None else 16,
-            "n_envs": self.n_envs,
-            "n_steps": self.n_steps,
-            "gamma": self.gamma,
-            "gae_lambda": self.gae_lambda,
-            "ent_coef": self.ent_coef,
-            "vf_coef": self.vf_coef,
-            "learning_rate": self.learning_rate,
-            "critic_learning_rate": self.critic_learning_rate,
-            "lr_decay": self.lr_decay,
-            "max_grad_norm": self.max_grad_norm,
-            "normalize_advantage": self.normalize_advantage,
+        """Every constructor argument but ``env``, read through the signature, as JSON (what :meth:`load` passes)."""
+        arguments = estimator_arguments(self.estimator)
+        signature = inspect.signature(type(self).__init__).parameters
+        resolved = {
+            "estimator": self.estimator.name,
+            "message_length": arguments["message_length"],
+            "levels": arguments.get("levels", signature["levels"].default),
+            "estimator_kwargs": {key: value for key, value in arguments.items()
+                                 if key not in ("message_length", "levels")},
             "network": self.network.to_dict(),
-            "recurrent": self.recurrent,
-            "seed": self.seed,
-            "num_threads": self.num_threads,
+            "env_kwargs": _env_kwargs_to_config(self.env_kwargs),
         }
+        # every other argument is kept, checked, under its own name
+        return {name: resolved[name] if name in resolved else getattr(self, name)
+                for name in signature if name not in ("self", "env")}
 
-    def save(self, path: str | Path) -> Path:
-        """Save the configuration and weights to ``path`` (a torch file of tensors and plain values)."""
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write a checkpoint from which :meth:`load` continues the run exactly (see the module docstring).
+
+        The file is written atomically through :func:`baselines.checkpoint.save_checkpoint`: JSON (configuration,
+        counters, numpy generator states) and tensors (weights, optimiser, torch generators, env arrays), sealed by
+        a checksum; nothing in it is code.
+
+        Args:
+            path: the file (its folder is created).
+
+        Returns:
+            The path written.
+        """
         path = Path(path)
+        meta: dict[str, Any] = {
+            "env_id": self.env_id,
+            "config": self._config(),
+            "num_timesteps": self.num_timesteps,
+            "num_episodes": self.num_episodes,
+            "episode_stats": [list(entry) for entry in self._episode_stats],
+            "run": None,
+        }
+        tensors: dict[str, Any] = {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "generators": {"sampling": self.generator.get_state(), "execution": self.execution_generator.get_state()},
+        }
+        if self._last_obs is not None:
+            env_tree, env_arrays = capture_state(self.env)
+            meta["run"] = {"env": env_tree, "episode": self._episode.tolist(), "step": self._step.tolist()}
+            carry = {"env": env_arrays, "messages_in": self._messages_in,
+                     **{key: torch.from_numpy(value.copy()) for key, value in self._last_obs.items()}}
+            if self._hidden is not None:
+                carry["hidden"] = self._hidden
+            tensors["run"] = carry
         path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save(
-            {
-                "config": self._config(),
-                "actor": self.actor.state_dict(),
-                "critic": self.critic.state_dict(),
-                "num_timesteps": self.num_timesteps,
-                "num_episodes": self.num_episodes,
-            },
-            path,
-        )
-        return path
+        return save_checkpoint(path, CHECKPOINT_KIND, meta, tensors)
 
     @classmethod
-    def load(cls, path: str | Path, env: str | VectorCommChannel | None = None, **overrides: Any) -> DiffComm:
-        """Load a saved model (``torch.load(weights_only=True)``); ``env`` replaces the saved env id."""
-        checkpoint = torch.load(Path(path), weights_only=True)
-        config = {**checkpoint["config"], **overrides}
-        env_kwargs = dict(config.get("env_kwargs") or {})
-        if "noise" in env_kwargs:
-            env_kwargs["noise"] = noise_from_config(env_kwargs["noise"])
-        config["env_kwargs"] = env_kwargs
-        env_id = config.pop("env_id")
-        env = env if env is not None else env_id
-        if env is None:
+    def load(
+        cls, path: str | os.PathLike, env: str | VectorCommChannel | None = None, resume: bool | None = None,
+        **overrides: Any,
+    ) -> DiffComm:
+        """Load a checkpoint written by :meth:`save`.
+
+        Weights, optimiser state, counters, the learning-rate schedule's position and the torch generators are always
+        restored. The run (the env's worlds and generators, the observations and messages in flight, the recurrent
+        state) is restored when ``resume`` is True, or by default when the env is rebuilt from the file (``env`` is
+        None) and no override changes the env or the messages; then ``learn(..., reset_num_timesteps=False)``
+        continues bit for bit as if the run had not stopped.
+
+        Args:
+            path: the checkpoint.
+            env: an env id or a :class:`~wrappers.VectorCommChannel` to use instead of the saved id.
+            resume: restore the run (True), start the env afresh (False), or decide as above (None).
+            **overrides: constructor arguments that replace the saved ones (e.g. ``tensorboard_log``).
+
+        Raises:
+            baselines.checkpoint.CheckpointError: if the file is not a whole, unaltered DiffComm checkpoint.
+            ValueError: if the model was trained on an env instance and ``env`` is not given, or the run does not fit
+                the env given.
+        """
+        checkpoint = load_checkpoint(path, CHECKPOINT_KIND)
+        meta, tensors = checkpoint.meta, checkpoint.tensors
+        config = dict(meta["config"])
+        config["env_kwargs"] = _env_kwargs_from_config(config.get("env_kwargs") or {})
+        config.update(overrides)
+        if env is None and meta["env_id"] is None:
             raise ValueError(f"{path} was trained on a VectorCommChannel instance; pass env= to load it")
-        model = cls(env, **config)
-        model.actor.load_state_dict(checkpoint["actor"])
-        model.critic.load_state_dict(checkpoint["critic"])
-        model.num_timesteps = checkpoint["num_timesteps"]
-        model.num_episodes = checkpoint.get("num_episodes", 0)
+        model = cls(meta["env_id"] if env is None else env, **config)
+        model.actor.load_state_dict(tensors["actor"])
+        model.critic.load_state_dict(tensors["critic"])
+        model.optimizer.load_state_dict(tensors["optimizer"])
+        model.generator.set_state(tensors["generators"]["sampling"])
+        model.execution_generator.set_state(tensors["generators"]["execution"])
+        model.num_timesteps = int(meta["num_timesteps"])
+        model.num_episodes = int(meta["num_episodes"])
+        model._episode_stats.extend((int(a), float(b), bool(c)) for a, b, c in meta["episode_stats"])
+        if resume is None:
+            resume = env is None and not _RUN_ARGUMENTS & overrides.keys()
+        if resume and meta["run"] is not None:
+            model._restore_run(meta["run"], tensors["run"])
         return model
+
+    def _restore_run(self, run: dict, carry: dict) -> None:
+        """Put the env and the rollout carry-over back as :meth:`save` found them."""
+        restore_state(self.env, run["env"], carry["env"])
+        self._last_obs = {key: carry[key].numpy().copy() for key in ("observation", "messages")}
+        self._messages_in = carry["messages_in"].clone()
+        self._hidden = carry["hidden"].clone() if "hidden" in carry else None
+        self._episode = np.asarray(run["episode"], dtype=np.int64)
+        self._step = np.asarray(run["step"], dtype=np.int64)
+        expected = (self.n_envs, self.num_agents)
+        if self._last_obs["observation"].shape[:2] != expected or self._episode.shape != (self.n_envs,):
+            raise ValueError(f"the saved run has {self._last_obs['observation'].shape[:2]} worlds x agents, "
+                             f"the env {expected}")
+
+
+def _env_kwargs_to_config(env_kwargs: dict) -> dict:
+    """Env arguments as JSON: the noise model as its description, a RewardConfig as its fields."""
+    config = {}
+    for key, value in env_kwargs.items():
+        if key == "noise":
+            value = noise_to_config(value)
+        elif isinstance(value, commgrid.RewardConfig):
+            value = asdict(value)
+        try:
+            json.dumps(value, allow_nan=False)
+        except (TypeError, ValueError):
+            raise TypeError(f"env_kwargs[{key!r}] = {value!r} cannot be saved in a checkpoint (not JSON)") from None
+        config[key] = value
+    return config
+
+
+def _env_kwargs_from_config(config: dict) -> dict:
+    """Inverse of :func:`_env_kwargs_to_config`."""
+    env_kwargs = dict(config)
+    if "noise" in env_kwargs:
+        env_kwargs["noise"] = noise_from_config(env_kwargs["noise"])
+    if isinstance(env_kwargs.get("rewards"), dict):
+        env_kwargs["rewards"] = commgrid.RewardConfig(**env_kwargs["rewards"])
+    return env_kwargs

@@ -7,6 +7,11 @@ Every estimator is a channel module with one interface, used the same way by the
     received = <route bits and apply channel noise>   # (N, K, (K-1)*bits), sender-major, or None
     inputs = est.decode(z, received, ctx)   # (N, K, (K-1)*input_dim), with the estimator's gradient path
 
+The receiver is pure: for the estimators that send bits, ``decode`` is ``attach_gradient(z, decode_bits(received,
+ctx), ctx)``, where :meth:`~MessageEstimator.decode_bits` reads the received bits and the key alone (what an agent
+does at execution) and :meth:`~MessageEstimator.attach_gradient` adds the training-time path back to the senders' z
+without changing the values.
+
 Receiver j's senders are ``sender_index(K)[j] = [i for i in range(K) if i != j]`` (possible_agents order skipping
 j), the same convention as the wrappers package. Shared randomness (dither, permutations, Gumbel noise) comes from
 the :class:`~baselines.codec.SharedKey` in the :class:`KeyContext`, so encode and decode agree without state.
@@ -18,11 +23,17 @@ the :class:`~baselines.codec.SharedKey` in the :class:`KeyContext`, so encode an
 - ``gumbel``: straight-through Gumbel-softmax over M symbols per element (biased).
 - ``dru``: DIAL's discretise/regularise unit: sigmoid(z + N(0, σ²)) over the analog link while training, one bit
   per element (z > 0) over the bit channel at execution (biased).
+- ``reinforce``: the paper's RCL baseline: L·b independent Bernoulli bits sampled from the head's probabilities,
+  received as 0/1 floats with no gradient; the trainer credits each sender's log-probability of its bits with the
+  receivers' advantage one step later (:meth:`ReinforceEstimator.log_prob`).
+
+:data:`ESTIMATORS` maps every estimator class's ``name`` to the class; :data:`ESTIMATOR_NAMES` lists its keys.
 """
 
 from __future__ import annotations
 
 import abc
+import inspect
 import math
 from dataclasses import dataclass
 
@@ -33,16 +44,15 @@ from baselines.codec import (
     DitheredQuantizer,
     RotationCodec,
     SharedKey,
-    _check_int,
     _episode_step_arrays,
     bits_per_symbol,
     bits_to_symbols,
     saturate_symbols,
     symbols_to_bits,
 )
+from wrappers._checks import check_int, check_real
 from wrappers.routing import sender_index
 
-ESTIMATOR_NAMES = ("real", "none", "dither", "noisy_dither", "gumbel", "dru")
 _UNIT_NORM_TOLERANCE = 1e-3
 
 
@@ -169,9 +179,10 @@ class MessageEstimator(abc.ABC):
             bool array (N, K, bits), or None.
         """
 
-    @abc.abstractmethod
     def decode(self, z: torch.Tensor, received: np.ndarray | None, ctx: KeyContext) -> torch.Tensor:
         """Return every receiver's decoded input, differentiable in the senders' z where the estimator allows.
+
+        For the estimators that send bits this is ``attach_gradient(z, decode_bits(received, ctx), ctx)``.
 
         Args:
             z: float tensor (N, K, output_dim), the senders' messages with grad.
@@ -182,6 +193,59 @@ class MessageEstimator(abc.ABC):
         Returns:
             float tensor (N, K, (K-1)*input_dim), sender-major.
         """
+        num_worlds, num_agents = self._check_messages(z)
+        self._check_context(ctx, num_worlds)
+        self._received_links(received, num_worlds, num_agents)
+        decoded = self.decode_bits(received, ctx)
+        return self.attach_gradient(z, decoded.to(device=z.device, dtype=z.dtype), ctx)
+
+    def decode_bits(self, received: np.ndarray, ctx: KeyContext) -> torch.Tensor:
+        """Decode what the receivers got from the bits and the shared key alone, as an agent does at execution.
+
+        Args:
+            received: bool array (N, K, (K-1)*bits) of delivered bits, sender-major.
+            ctx: the key context of the step the bits were sent at.
+
+        Returns:
+            float tensor (N, K, (K-1)*input_dim), sender-major, without gradient.
+
+        Raises:
+            ValueError: for an estimator that sends no bits.
+        """
+        raise ValueError(f"{self.name} sends no bits, so there is nothing to decode from bits")
+
+    def attach_gradient(self, z: torch.Tensor, decoded: torch.Tensor, ctx: KeyContext) -> torch.Tensor:
+        """Give decoded inputs the training-time gradient path to the senders' z, leaving their values unchanged.
+
+        Args:
+            z: float tensor (N, K, output_dim), the senders' messages with grad.
+            decoded: float tensor (N, K, (K-1)*input_dim) from :meth:`decode_bits`.
+            ctx: the key context of the batch.
+
+        Returns:
+            float tensor of decoded's shape and values (up to rounding), differentiable in z as the estimator says.
+        """
+        return decoded
+
+    def _links_of(self, received: np.ndarray, ctx: KeyContext) -> np.ndarray:
+        """Received bits (N, K, (K-1)*bits) as links (N, K, K-1, bits), checked against ctx."""
+        if received is None:
+            raise ValueError(f"{self.name} sends bits: received must be the delivered bits, got None")
+        received = np.asarray(received)
+        if received.ndim != 3:
+            raise ValueError(f"received must be (N, K, (K-1)*{self.bits}) bits for {self.name}, got {received.shape}")
+        self._check_context(ctx, received.shape[0])
+        return self._received_links(received, received.shape[0], received.shape[1])
+
+    def _link_symbols(self, links: np.ndarray) -> torch.Tensor:
+        """Links of bits (N, K, K-1, bits) -> received codes per link, int64 (N, K, K-1, L), unused codes saturated."""
+        codes = bits_to_symbols(links, bits_per_symbol(self.levels), self.message_length)
+        return saturate_symbols(torch.from_numpy(codes), self.levels)
+
+    @property
+    def symbol_bits(self) -> int:
+        """Bits that make one symbol on the channel (for counting corrupted symbols)."""
+        return bits_per_symbol(self.levels) if self.levels else 1
 
     def _check_messages(self, z: torch.Tensor) -> tuple[int, int]:
         """Validate z (N, K, output_dim) and return (N, K)."""
@@ -213,15 +277,9 @@ class MessageEstimator(abc.ABC):
             raise ValueError(f"received must have shape {expected} for {self.name}, got {received.shape}")
         return received.reshape(num_worlds, num_agents, num_agents - 1, self.bits)
 
-    def _received_symbols(self, received, num_worlds: int, num_agents: int, device: torch.device) -> torch.Tensor:
-        """Received bits -> received codes per link, int64 (N, K, K-1, L), with unused codes saturated."""
-        links = self._received_links(received, num_worlds, num_agents)
-        codes = bits_to_symbols(links, bits_per_symbol(self.levels), self.message_length)
-        return saturate_symbols(torch.from_numpy(codes), self.levels).to(device)
-
 
 def _check_message_length(message_length: int) -> int:
-    return _check_int(message_length, "message_length", 1)
+    return check_int("message_length", message_length, 1)
 
 
 def _identity(raw: torch.Tensor) -> torch.Tensor:
@@ -323,14 +381,16 @@ class DitherEstimator(MessageEstimator):
         symbols = self.quantizer.encode(z.detach(), self._dither(ctx, num_agents, z.device))
         return symbols_to_bits(symbols, self.quantizer.bits_per_symbol)
 
-    def decode(self, z, received, ctx):
-        """Dequantise each link's bits with the sender's dither; gradient 1 to the sender's z."""
-        num_worlds, num_agents = self._check_messages(z)
-        self._check_context(ctx, num_worlds)
-        codes = self._received_symbols(received, num_worlds, num_agents, z.device)
-        decoded = self.quantizer.decode(codes, _route(self._dither(ctx, num_agents, z.device))).to(z.dtype)
-        sent = _route(z)
-        return _flatten_links(sent + (decoded - sent).detach())
+    def decode_bits(self, received, ctx):
+        """Dequantise each link's bits with the sender's dither (see :meth:`MessageEstimator.decode_bits`)."""
+        links = self._links_of(received, ctx)
+        dither = _route(self._dither(ctx, links.shape[1], torch.device("cpu")))
+        return _flatten_links(self.quantizer.decode(self._link_symbols(links), dither))
+
+    def attach_gradient(self, z, decoded, ctx):
+        """ẑ = z + stopgrad(ẑ − z): gradient 1 to the sender's z (see :meth:`MessageEstimator.attach_gradient`)."""
+        sent = _flatten_links(_route(z))
+        return sent + (decoded - sent).detach()
 
 
 class NoisyDitherEstimator(MessageEstimator):
@@ -356,6 +416,11 @@ class NoisyDitherEstimator(MessageEstimator):
         length = _check_message_length(message_length)
         self.codec = RotationCodec(levels, encrypt=encrypt)
         super().__init__(length, self.codec.levels, 2 * length, 2 * length, length * self.codec.bits_per_symbol)
+
+    @property
+    def encrypt(self) -> bool:
+        """Whether the shared permutation Q encrypts the symbols."""
+        return self.codec.encrypt
 
     def _squash(self, raw):
         pairs = raw.reshape(*raw.shape[:-1], self.message_length, 2)
@@ -383,15 +448,17 @@ class NoisyDitherEstimator(MessageEstimator):
         symbols = self.codec.encode(self._vectors(z.detach()), eps, perm)
         return symbols_to_bits(symbols, self.codec.bits_per_symbol)
 
-    def decode(self, z, received, ctx):
-        """Decrypt and dequantise each link; the receiver input is the sender's z rotated by the frozen error."""
-        num_worlds, num_agents = self._check_messages(z)
-        self._check_context(ctx, num_worlds)
-        codes = self._received_symbols(received, num_worlds, num_agents, z.device)
-        eps, perm = self._shared_randomness(ctx, num_agents, z.device)
+    def decode_bits(self, received, ctx):
+        """Decrypt and dequantise each link into unit 2-vectors (see :meth:`MessageEstimator.decode_bits`)."""
+        links = self._links_of(received, ctx)
+        eps, perm = self._shared_randomness(ctx, links.shape[1], torch.device("cpu"))
         routed_perm = None if perm is None else _route(perm)
-        decoded = self.codec.decode(codes, _route(eps), routed_perm).to(z.dtype)
-        return _flatten_links(_rotate_by_frozen_angle(_route(self._vectors(z)), decoded))
+        return _flatten_links(self.codec.decode(self._link_symbols(links), _route(eps), routed_perm))
+
+    def attach_gradient(self, z, decoded, ctx):
+        """The receiver input is the sender's z rotated by the frozen error: ẑ = R(stopgrad(e))·z."""
+        sent = _route(self._vectors(z))
+        return _flatten_links(_rotate_by_frozen_angle(sent, decoded.reshape(sent.shape)))
 
 
 class GumbelEstimator(MessageEstimator):
@@ -417,7 +484,7 @@ class GumbelEstimator(MessageEstimator):
 
     def __init__(self, message_length: int = 10, levels: int = 16, temperature: float = 1.0):
         length = _check_message_length(message_length)
-        levels = _check_int(levels, "levels", 2)
+        levels = check_int("levels", levels, 2)
         temperature = float(temperature)
         if not math.isfinite(temperature) or temperature <= 0:
             raise ValueError(f"temperature must be a finite positive number, got {temperature!r}")
@@ -440,14 +507,15 @@ class GumbelEstimator(MessageEstimator):
         symbols = self._perturbed_logits(z.detach(), ctx).argmax(dim=-1)
         return symbols_to_bits(symbols, bits_per_symbol(self.levels))
 
-    def decode(self, z, received, ctx):
-        """One-hot of each received symbol, with the straight-through gradient of the sender's softmax."""
-        num_worlds, num_agents = self._check_messages(z)
-        self._check_context(ctx, num_worlds)
-        codes = self._received_symbols(received, num_worlds, num_agents, z.device)
-        hard = torch.nn.functional.one_hot(codes, self.levels).to(z.dtype)
-        soft = torch.softmax(_route(self._perturbed_logits(z, ctx)) / self.temperature, dim=-1)
-        return _flatten_links(hard + soft - soft.detach())
+    def decode_bits(self, received, ctx):
+        """One-hot of each received symbol (see :meth:`MessageEstimator.decode_bits`)."""
+        links = self._links_of(received, ctx)
+        return _flatten_links(torch.nn.functional.one_hot(self._link_symbols(links), self.levels).to(torch.float32))
+
+    def attach_gradient(self, z, decoded, ctx):
+        """hard + soft − stopgrad(soft): the straight-through gradient of the sender's softmax."""
+        soft = _flatten_links(torch.softmax(_route(self._perturbed_logits(z, ctx)) / self.temperature, dim=-1))
+        return decoded + soft - soft.detach()
 
 
 class DRUEstimator(MessageEstimator):
@@ -489,13 +557,16 @@ class DRUEstimator(MessageEstimator):
             return None
         return (z.detach() > 0).cpu().numpy()
 
+    def decode_bits(self, received, ctx):
+        """The delivered bits as 0.0/1.0 (execution; see :meth:`MessageEstimator.decode_bits`)."""
+        return _flatten_links(torch.from_numpy(self._links_of(received, ctx).astype(np.float32)))
+
     def decode(self, z, received, ctx):
         """Training: noisy sigmoid of the routed z; execution: the delivered bits as floats."""
-        num_worlds, num_agents = self._check_messages(z)
+        num_worlds, _ = self._check_messages(z)
         self._check_context(ctx, num_worlds)
         if not ctx.training:
-            links = self._received_links(received, num_worlds, num_agents)
-            return _flatten_links(torch.from_numpy(links.astype(np.float32)).to(device=z.device, dtype=z.dtype))
+            return super().decode(z, received, ctx)
         self._check_bypass(received)
         if ctx.generator is None:
             raise ValueError("dru needs ctx.generator (a torch.Generator) for its training noise, got None")
@@ -504,15 +575,135 @@ class DRUEstimator(MessageEstimator):
         return _flatten_links(torch.sigmoid(sent + self.sigma * noise.to(device=z.device, dtype=z.dtype)))
 
 
+class ReinforceEstimator(MessageEstimator):
+    """The paper's RCL baseline in the differentiable trainer: independent Bernoulli bits trained by REINFORCE.
+
+    The head gives one probability per bit (sigmoid), ``L·b`` bits per agent (40 by default, as the paper). Bits are
+    sampled from ``ctx.generator`` (at execution with no generator: ``p > 0.5``), carried by the env's bit channel,
+    noise included, and received as 0.0/1.0 with no gradient: nothing is backpropagated through the channel. The
+    trainer adds ``−Σ log p(bits_t) · A_receiver(t+1)`` (:meth:`log_prob`) and ``entropy_coef`` times the bits'
+    entropy (:meth:`entropy`) to its loss.
+
+    Args:
+        message_length: L.
+        levels: M; each element is ceil(log2 M) independent bits, so the agent sends L·ceil(log2 M) bits.
+        entropy_coef: weight of the message entropy bonus (0, as the original code, by default).
+
+    Example:
+        >>> est = ReinforceEstimator(10, 16)
+        >>> est.output_dim, est.input_dim, est.bits
+        (40, 40, 40)
+        >>> ctx = KeyContext(SharedKey(0), np.array([0]), np.array([0]), generator=torch.Generator().manual_seed(0))
+        >>> p = est.head(torch.full((1, 2, 40), 20.0))
+        >>> bool(est.encode(p, ctx).all())
+        True
+    """
+
+    name = "reinforce"
+    uses_bit_channel = True
+    score_function = True
+
+    def __init__(self, message_length: int = 10, levels: int = 16, entropy_coef: float = 0.0):
+        length = _check_message_length(message_length)
+        levels = check_int("levels", levels, 2)
+        self.entropy_coef = check_real("entropy_coef", entropy_coef, minimum=0.0)
+        bits = length * bits_per_symbol(levels)
+        super().__init__(length, levels, bits, bits, bits)
+
+    def __repr__(self) -> str:
+        return f"ReinforceEstimator(message_length={self.message_length}, levels={self.levels}, bits={self.bits})"
+
+    @property
+    def symbol_bits(self) -> int:
+        """Every bit is a symbol of its own."""
+        return 1
+
+    def _squash(self, raw):
+        return torch.sigmoid(raw)
+
+    def encode(self, z, ctx):
+        """Sample each bit with its probability from ``ctx.generator`` (``z > 0.5`` without one)."""
+        num_worlds, _ = self._check_messages(z)
+        self._check_context(ctx, num_worlds)
+        probabilities = z.detach()
+        if ctx.generator is None:
+            return (probabilities > 0.5).cpu().numpy()
+        return torch.bernoulli(probabilities, generator=ctx.generator).to(torch.bool).cpu().numpy()
+
+    def decode_bits(self, received, ctx):
+        """The delivered bits as 0.0/1.0 (see :meth:`MessageEstimator.decode_bits`)."""
+        return _flatten_links(torch.from_numpy(self._links_of(received, ctx).astype(np.float32)))
+
+    def log_prob(self, z: torch.Tensor, bits: np.ndarray) -> torch.Tensor:
+        """Σ over an agent's bits of log p(bit), differentiable in z.
+
+        Args:
+            z: (N, K, bits) probabilities from :meth:`head`.
+            bits: (N, K, bits) bool, what was sent.
+
+        Returns:
+            (N, K) float tensor.
+
+        Example:
+            >>> est = ReinforceEstimator(1, 2)
+            >>> round(float(est.log_prob(torch.full((1, 1, 1), 0.25), np.ones((1, 1, 1), bool))), 4)
+            -1.3863
+        """
+        self._check_messages(z)
+        sent = torch.as_tensor(np.asarray(bits, dtype=bool), device=z.device)
+        tiny = torch.finfo(z.dtype).tiny
+        return torch.where(sent, z.clamp_min(tiny).log(), (1 - z).clamp_min(tiny).log()).sum(-1)
+
+    def entropy(self, z: torch.Tensor) -> torch.Tensor:
+        """Σ over an agent's bits of the Bernoulli entropy (nats), (N, K), differentiable in z."""
+        tiny = torch.finfo(z.dtype).tiny
+        return -(z * z.clamp_min(tiny).log() + (1 - z) * (1 - z).clamp_min(tiny).log()).sum(-1)
+
+
+ESTIMATORS: dict[str, type[MessageEstimator]] = {
+    estimator.name: estimator
+    for estimator in (RealEstimator, NoneEstimator, DitherEstimator, NoisyDitherEstimator, GumbelEstimator,
+                      DRUEstimator, ReinforceEstimator)
+}
+"""Every estimator class by its ``name``: the one registry (the CLI and the trainers read it)."""
+ESTIMATOR_NAMES = tuple(ESTIMATORS)
+"""The estimator names, in :data:`ESTIMATORS`' order."""
+
+
+def estimator_arguments(estimator: MessageEstimator) -> dict:
+    """The constructor arguments that rebuild ``estimator`` with :func:`make_estimator`, read through its signature.
+
+    Args:
+        estimator: an estimator of a class in :data:`ESTIMATORS`.
+
+    Raises:
+        TypeError: for an estimator class that is not registered, or that does not keep its arguments.
+
+    Example:
+        >>> estimator_arguments(make_estimator("gumbel", message_length=4, levels=8, temperature=0.5))
+        {'message_length': 4, 'levels': 8, 'temperature': 0.5}
+    """
+    estimator_class = ESTIMATORS.get(getattr(estimator, "name", None))
+    if estimator_class is None or type(estimator) is not estimator_class:
+        raise TypeError(f"cannot describe {estimator!r}: not an estimator of a registered class {ESTIMATOR_NAMES}")
+    names = [name for name in inspect.signature(estimator_class).parameters]
+    missing = [name for name in names if not hasattr(estimator, name)]
+    if missing:
+        raise TypeError(f"{type(estimator).__name__} does not keep its arguments {missing}")
+    return {name: getattr(estimator, name) for name in names}
+
+
 def make_estimator(name: str, message_length: int = 10, levels: int = 16, **kwargs) -> MessageEstimator:
     """Build a message estimator by name.
 
     Args:
-        name: one of "real", "none", "dither", "noisy_dither", "gumbel", "dru".
+        name: a key of :data:`ESTIMATORS`: "real", "none", "dither", "noisy_dither", "gumbel", "dru", "reinforce".
         message_length: L, the message elements per agent.
-        levels: symbols per element for "dither", "noisy_dither" and "gumbel" (the others have no alphabet and do
-            not take it: "dru" is binary, "real" and "none" are real-valued).
-        **kwargs: estimator options: ``encrypt`` (noisy_dither), ``temperature`` (gumbel), ``sigma`` (dru).
+        levels: symbols per element for the estimators whose constructor takes ``levels`` ("dither",
+            "noisy_dither", "gumbel", "reinforce"); the others have no alphabet and ignore it ("dru" is binary,
+            "real" and "none" are real-valued).
+        **kwargs: estimator options: ``encrypt`` (noisy_dither), ``temperature`` (gumbel), ``sigma`` (dru),
+            ``entropy_coef`` (reinforce).
 
     Returns:
         the estimator.
@@ -520,18 +711,12 @@ def make_estimator(name: str, message_length: int = 10, levels: int = 16, **kwar
     Example:
         >>> make_estimator("noisy_dither", message_length=10, levels=16).bits
         40
+        >>> make_estimator("reinforce").bits
+        40
     """
-    builders = {
-        "real": (RealEstimator, False),
-        "none": (NoneEstimator, False),
-        "dither": (DitherEstimator, True),
-        "noisy_dither": (NoisyDitherEstimator, True),
-        "gumbel": (GumbelEstimator, True),
-        "dru": (DRUEstimator, False),
-    }
-    if name not in builders:
+    if name not in ESTIMATORS:
         raise ValueError(f"unknown estimator {name!r}; expected one of {', '.join(ESTIMATOR_NAMES)}")
-    estimator_class, takes_levels = builders[name]
-    if takes_levels:
+    estimator_class = ESTIMATORS[name]
+    if "levels" in inspect.signature(estimator_class).parameters:
         return estimator_class(message_length, levels, **kwargs)
     return estimator_class(message_length, **kwargs)

@@ -1,0 +1,85 @@
+"""Callbacks for the trainers' ``learn``: plain callables and stable-baselines3-style callback objects alike.
+
+A callback is called once per update (after each rollout and gradient step) and stops training by returning False:
+
+- a callable ``callback(model) -> bool | None``;
+- an object with ``on_step()`` (e.g. an SB3 ``BaseCallback``: it is given the model with ``init_callback(model)``,
+  then ``on_training_start``, ``update_locals``/``on_step`` per update and ``on_training_end``, as SB3 calls them)
+  or only ``_on_step()``;
+- a list or tuple of these, called in order (training stops when any returns False).
+
+stable-baselines3 is never imported here: objects are recognised by their methods.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["TrainingCallback", "as_callback"]
+
+
+class TrainingCallback:
+    """One callback as the trainers drive it: ``start(model, locals)``, ``step(model, locals) -> bool``, ``end()``.
+
+    Args:
+        callback: a callable, a callback object, or a list of them (see the module docstring).
+
+    Example:
+        >>> calls = []
+        >>> callback = TrainingCallback(lambda model: calls.append(model) or len(calls) < 2)
+        >>> callback.start("model", {})
+        >>> [callback.step("model", {}) for _ in range(2)]
+        [True, False]
+    """
+
+    def __init__(self, callback: Any) -> None:
+        if isinstance(callback, list | tuple):
+            self.parts = [TrainingCallback(part) for part in callback]
+        elif hasattr(callback, "on_step") or hasattr(callback, "_on_step") or callable(callback):
+            self.parts = None
+        else:
+            raise TypeError(f"callback must be a callable, an object with on_step() or a list, got {callback!r}")
+        self.callback = callback
+
+    def start(self, model: Any, local_vars: dict) -> None:
+        """Hand the model to SB3-style callbacks and tell them training starts."""
+        if self.parts is not None:
+            for part in self.parts:
+                part.start(model, local_vars)
+            return
+        if hasattr(self.callback, "init_callback"):
+            self.callback.init_callback(model)
+        if hasattr(self.callback, "on_training_start"):
+            self.callback.on_training_start(local_vars, globals())
+
+    def step(self, model: Any, local_vars: dict) -> bool:
+        """Call the callback after an update; False means stop."""
+        if self.parts is not None:
+            return all([part.step(model, local_vars) for part in self.parts])
+        callback = self.callback
+        if hasattr(callback, "update_locals"):
+            callback.update_locals(local_vars)
+        if hasattr(callback, "on_step"):
+            result = callback.on_step()
+        elif hasattr(callback, "_on_step"):
+            result = callback._on_step()
+        else:
+            result = callback(model)
+        return result is not False
+
+    def end(self) -> None:
+        """Tell SB3-style callbacks that training ended."""
+        for part in self.parts or ():
+            part.end()
+        if self.parts is None and hasattr(self.callback, "on_training_end"):
+            self.callback.on_training_end()
+
+
+def as_callback(callback: Any) -> TrainingCallback | None:
+    """Wrap ``callback`` for a trainer (None stays None).
+
+    Example:
+        >>> as_callback(None) is None
+        True
+    """
+    return None if callback is None else TrainingCallback(callback)
