@@ -20,7 +20,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -784,13 +784,11 @@ class DiffComm:
 
 
 def _env_kwargs_to_config(env_kwargs: dict) -> dict:
-    """Env arguments as JSON: the noise model as its description, a RewardConfig as its fields."""
+    """Env arguments as JSON, the noise model as its description."""
     config = {}
     for key, value in env_kwargs.items():
         if key == "noise":
             value = noise_to_config(value)
-        elif isinstance(value, commgrid.RewardConfig):
-            value = asdict(value)
         try:
             json.dumps(value, allow_nan=False)
         except (TypeError, ValueError):
@@ -804,6 +802,4 @@ def _env_kwargs_from_config(config: dict) -> dict:
     env_kwargs = dict(config)
     if "noise" in env_kwargs:
         env_kwargs["noise"] = noise_from_config(env_kwargs["noise"])
-    if isinstance(env_kwargs.get("rewards"), dict):
-        env_kwargs["rewards"] = commgrid.RewardConfig(**env_kwargs["rewards"])
     return env_kwargs
