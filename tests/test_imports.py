@@ -116,8 +116,10 @@ def test_library_code_uses_no_global_random_generator():
         r"|torch\.(rand|randn|randint|randperm|multinomial|normal|bernoulli)\((?!.*generator=)",
         re.M,
     )
+    # the one module allowed to touch them: it swaps RCL's private states in around SB3's calls and back out
+    shield = ROOT / "baselines" / "rcl" / "randomness.py"
     offenders = [f"{path.relative_to(ROOT)}: {match.group(0)}"
                  for package in ("commgrid", "wrappers", "baselines")
-                 for path in sorted((ROOT / package).rglob("*.py"))
+                 for path in sorted((ROOT / package).rglob("*.py")) if path != shield
                  for match in global_calls.finditer(path.read_text())]
     assert offenders == []
