@@ -806,3 +806,44 @@ def test_the_parallel_policy_refuses_what_does_not_fit():
     with pytest.raises(TypeError, match="seed"):
         policy.reset(seed=1.5)
     assert set(policy.act({"agent_1": obs})) == {"agent_1"}  # an absent agent reads zeros, gets no action
+
+
+# -- a saved and loaded RCL trains on as if it had never stopped ---------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("env_id", "algo", "recurrent"),
+    [
+        ("commgrid/HiddenGoalNoisyComm-v0", "ppo", False),
+        ("commgrid/CoordinatedSearchNoisyComm-v0", "a2c", False),
+        ("commgrid/CoordinatedSearchComm-v0", "ppo", True),
+    ],
+)
+def test_a_resumed_run_equals_the_uninterrupted_one_bit_for_bit(tmp_path, env_id, algo, recurrent):
+    def run(interrupt):
+        model = tiny_rcl(env_id, algo, recurrent, n_envs=3, **({"batch_size": 48} if algo == "ppo" else {}))
+        model.learn(3 * 45 + 2)  # 45 steps of the 3 worlds: mid-episode, a short last rollout, 2 steps carried
+        if interrupt:
+            model.save(tmp_path / "run.pt")
+            model = RCL.load(tmp_path / "run.pt")
+        model.learn(3 * 50 + 1)
+        episodes = [(info["r"], info["l"]) for info in model.model.ep_info_buffer]
+        return parameters(model), episodes, model.num_timesteps, model.num_episodes, model.env.symbols_corrupted
+
+    straight, straight_episodes, *straight_counts = run(False)
+    resumed, resumed_episodes, *resumed_counts = run(True)
+    assert all(th.equal(straight[name], resumed[name]) for name in straight)
+    assert straight_episodes == resumed_episodes and straight_counts == resumed_counts
+    assert straight_counts[0] == 3 * 96  # (137 + 151) env-steps, a multiple of the 3 worlds
+
+
+def test_a_fresh_env_when_asked_or_given(saved_rcl):
+    _, path = saved_rcl
+    checkpoint = load_checkpoint(path, "RCL")
+    assert checkpoint.meta["run"] is not None
+    resumed = RCL.load(path)
+    fresh = RCL.load(path, resume=False)
+    assert resumed.model._last_obs is not None and fresh.model._last_obs is None
+    given = RCL.load(path, env=commgrid.make_vector("commgrid/HiddenGoalNoisyComm-v0", 2, **ENV_KWARGS))
+    assert given.model._last_obs is None

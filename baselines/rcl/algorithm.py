@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -33,6 +34,7 @@ from baselines.rcl.serialization import (
     space_to_json,
 )
 from baselines.sb3_vecenv import CommVecEnv
+from baselines.snapshot import capture_state, restore_state
 from baselines.threads import torch_threads
 from wrappers._checks import check_choice, check_real, check_seed, positive_int
 from wrappers.vector import VectorCommChannel
@@ -434,8 +436,10 @@ class RCL:
         """Save weights, optimiser, settings, counters and generator states as a commgrid checkpoint.
 
         The file (:func:`baselines.checkpoint.save_checkpoint`, written atomically) holds JSON data and tensors only,
-        sealed by a checksum; it is written to ``path`` exactly (no suffix is added; missing folders are made). Env
-        state is not saved: a loaded model's training starts new episodes.
+        sealed by a checksum; it is written to ``path`` exactly (no suffix is added; missing folders are made). Once
+        the model has trained, the file also holds the run: the env's live state (worlds, generators, channel, through
+        :mod:`baselines.snapshot`) and what SB3 carries between rollouts (the last observations, episode starts and
+        LSTM states), so a loaded model trains on as if it had never stopped.
 
         Args:
             path: the file.
@@ -474,6 +478,7 @@ class RCL:
                 "recent_successes": [bool(success) for success in self.model.ep_success_buffer or ()],
             },
             "randomness": self._randomness.to_json(),
+            "run": None,
         }
         tensors = {
             "policy": self.policy.state_dict(),
@@ -481,12 +486,58 @@ class RCL:
             "torch_random": self._randomness.torch_state,
             "predict_generator": self._predict_generator.get_state(),
         }
+        if self.env is not None and self.model._last_obs is not None:
+            meta["run"], tensors["run"] = self._capture_run()
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         return save_checkpoint(path, CHECKPOINT_KIND, meta, tensors)
 
+    def _capture_run(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The env's live state and SB3's carry-over between rollouts, as JSON data and tensors."""
+        env_tree, env_arrays = capture_state(self.env)
+        carry: dict[str, Any] = {
+            "env": env_arrays,
+            "last_obs": {key: th.from_numpy(np.array(value)) for key, value in self.model._last_obs.items()},
+            "episode_starts": th.from_numpy(np.array(self.model._last_episode_starts, dtype=bool)),
+        }
+        lstm = getattr(self.model, "_last_lstm_states", None)
+        if lstm is not None:
+            carry["lstm"] = {"pi": list(lstm.pi), "vf": list(lstm.vf)}
+        return {"env": env_tree}, carry
+
+    def _restore_run(self, run: dict[str, Any], carry: dict[str, Any]) -> None:
+        """Put the env and SB3's carry-over back as :meth:`save` found them."""
+        restore_state(self.env, run["env"], carry["env"])
+        last_obs = {key: value.numpy().copy() for key, value in carry["last_obs"].items()}
+        if set(last_obs) != set(self.env.observation_space.spaces) or any(
+            last_obs[key].shape != (self.env.num_envs, *space.shape)
+            for key, space in self.env.observation_space.spaces.items()
+        ):
+            raise ValueError(
+                f"the saved run's observations {_shapes(last_obs)} do not fit the env's {self.env.num_envs} slots of "
+                f"{self.env.observation_space}"
+            )
+        self.model._last_obs = last_obs
+        self.model._last_episode_starts = carry["episode_starts"].numpy().copy()
+        if "lstm" in carry:
+            self.model._last_lstm_states = RNNStates(
+                tuple(state.clone() for state in carry["lstm"]["pi"]),
+                tuple(state.clone() for state in carry["lstm"]["vf"]),
+            )
+
     @classmethod
-    def load(cls, path: str | os.PathLike, env: str | VectorCommChannel | None = None, device: str = "cpu") -> RCL:
+    def load(
+        cls,
+        path: str | os.PathLike,
+        env: str | VectorCommChannel | None = None,
+        device: str = "cpu",
+        resume: bool | None = None,
+    ) -> RCL:
         """Load a model saved by :meth:`save`; nothing in the file is unpickled or run.
+
+        Weights, optimiser, counters, generators and the last 100 training episodes' statistics are always restored.
+        The run (the env's live state and SB3's carry-over) is restored when ``resume`` is True, or by default when
+        the env is rebuilt from the file (``env`` is None); then ``learn`` continues bit for bit as if the model had
+        never been saved. Otherwise training starts new episodes (seeded from the saved seed and the steps trained).
 
         Args:
             path: the saved file.
@@ -494,10 +545,10 @@ class RCL:
                 with its saved arguments, or, for a model trained on a VectorCommChannel, loads it without an env
                 (``predict`` works, ``learn`` needs an env).
             device: torch device.
+            resume: restore the run (True), start the env afresh (False), or decide as above (None).
 
         Returns:
-            The RCL, with its weights, optimiser, counters, generators and its last 100 training episodes' statistics
-            as saved.
+            The RCL.
 
         Raises:
             CheckpointError: (a ValueError) naming the file, for a file that is not a whole RCL checkpoint: damaged,
@@ -518,6 +569,7 @@ class RCL:
         checkpoint = load_checkpoint(source, kind=CHECKPOINT_KIND)
         with _file_errors(source):
             saved = _SavedModel.read(checkpoint.meta)
+        resume = env is None if resume is None else bool(resume)
         self = cls.__new__(cls)
         self.config = saved.config_for(env)
         env = saved.config["env_id"] if env is None else env
@@ -531,6 +583,10 @@ class RCL:
         self._setup(vec_env, saved.policy_settings, saved.algo_settings, device)
         with _file_errors(source):
             self._restore(saved.progress, saved.randomness, checkpoint.tensors)
+            if resume and self.env is not None and saved.run is not None:
+                self._restore_run(saved.run, checkpoint.tensors["run"])
+            elif self.env is not None and self.config["seed"] is not None:  # new episodes, not the first ones again
+                self.env.seed(_derived_seed(self.config["seed"], 2, self.model.num_timesteps))
         return self
 
     def _restore(self, progress: dict[str, Any], randomness: dict[str, Any], tensors: dict[str, Any]) -> None:
@@ -550,8 +606,6 @@ class RCL:
         self.model.ep_success_buffer = deque((bool(success) for success in progress["recent_successes"]), window)
         if self.env is not None:
             self.env.episodes_finished = self._saved_episodes
-            if self.config["seed"] is not None:  # new episodes, not the first ones again
-                self.env.seed(_derived_seed(self.config["seed"], 2, self.model.num_timesteps))
 
 
 @contextlib.contextmanager
@@ -574,6 +628,7 @@ class _SavedModel:
     action_space: spaces.Space
     progress: dict[str, Any]
     randomness: dict[str, Any]
+    run: dict[str, Any] | None
 
     @classmethod
     def read(cls, meta: dict[str, Any]) -> _SavedModel:
@@ -589,6 +644,7 @@ class _SavedModel:
             action_space=space_from_json(meta["spaces"]["action"]),
             progress=dict(meta["progress"]),
             randomness=dict(meta["randomness"]),
+            run=meta["run"],
         )
 
     def config_for(self, env: Any) -> dict[str, Any]:
@@ -608,6 +664,10 @@ class _SavedModel:
                 f"env does not fit the model: it observes {env.observation_space} and acts in {env.action_space}; "
                 f"the model was trained on {self.observation_space} and {self.action_space}"
             )
+
+
+def _shapes(arrays: Mapping[str, np.ndarray]) -> dict[str, tuple[int, ...]]:
+    return {key: tuple(value.shape) for key, value in arrays.items()}
 
 
 def _refuse_zip(path: Path) -> None:
