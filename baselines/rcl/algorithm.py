@@ -91,7 +91,8 @@ class RCL:
     the largest multiple of N below ``t`` plus what earlier calls left over (every world steps together), so a sequence
     of calls trains the largest multiple of N not above their sum. Rollouts are ``n_steps`` long except a call's last,
     which collects only the steps its budget leaves (see :mod:`baselines.rcl.learners`); a budget below one rollout
-    thus trains one short rollout instead of a whole one. SB3's own counter (``model.num_timesteps``,
+    thus trains one short rollout instead of a whole one (so ``learn(a); learn(b)`` is not ``learn(a + b)`` unless
+    ``a`` is a multiple of the rollout ``n_steps·N``). SB3's own counter (``model.num_timesteps``,
     ``time/total_timesteps`` in its logs) counts slots, K per env-step; :attr:`num_timesteps` counts env-steps.
 
     Entropy bonus: ``ent_coef`` weighs the move's entropy and ``message_ent_coef`` the message bits' (default 0, as
