@@ -22,6 +22,7 @@ from stable_baselines3.common.utils import safe_mean
 
 import commgrid
 from baselines.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from baselines.experiment import training_statistics
 from baselines.rcl import (
     RCL,
     GridCommExtractor,
@@ -381,8 +382,6 @@ def test_policy_classes_build_from_spaces():
 
 
 def test_counts_finished_episodes():
-    from baselines.experiment import training_statistics
-
     model = RCL("commgrid/HiddenGoalComm-v0", algo="a2c", n_envs=4, seed=0, env_kwargs={"size": 3, "max_cycles": 5},
                 n_steps=5)
     model.learn(100)
@@ -504,7 +503,9 @@ def test_learn_trains_exactly_the_budget_with_a_short_last_rollout(algo, recurre
 
 def test_a_budget_below_a_step_of_every_world_is_carried_to_the_next_call():
     model = tiny_rcl(n_envs=4)
-    assert model.learn(7).num_timesteps == 4  # 3 env-steps owed
+    assert model.learn(3).num_timesteps == 0  # nothing trained yet, but the statistics exist
+    assert training_statistics(model)["episodes"] == 0 and list(model.model.ep_info_buffer) == []
+    assert model.learn(4).num_timesteps == 4  # 3 env-steps owed
     assert model.learn(1).num_timesteps == 8
     assert model.learn(2).num_timesteps == 8  # 2 owed, not yet a step of the 4 worlds
     assert model.learn(2).num_timesteps == 12

@@ -224,6 +224,8 @@ class RCL:
                 ent_coef=1.0,  # the policy weighs the move's and the bits' entropies itself
                 **algo_settings,
             )
+        window = self.model._stats_window_size  # SB3 makes its episode buffers at the first learn: make them now
+        self.model.ep_info_buffer, self.model.ep_success_buffer = deque(maxlen=window), deque(maxlen=window)
         if seed is not None and isinstance(vec_env, CommVecEnv):
             vec_env.seed(seed)
 
