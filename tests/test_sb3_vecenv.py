@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import pathlib
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -373,3 +376,25 @@ def test_supersuit_fix_is_seedable_and_deterministic():
     assert len(first.ep_info_buffer) > 0
     for a, b in zip(first.policy.parameters(), second.policy.parameters(), strict=True):
         assert th.equal(a, b)
+
+
+def test_seeds_and_sizes_are_checked_by_type_and_value():
+    env = make_env(num_envs=2)
+    for bad in (1.5, "3", True):
+        with pytest.raises(TypeError, match="seed"):
+            env.seed(bad)
+    with pytest.raises(ValueError, match="seed"):
+        env.seed(-1)
+    assert env.seed(np.int64(5))[:2] == [5, 6]
+    with pytest.raises(TypeError, match="symbol_bits"):
+        CommVecEnv(commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2), symbol_bits=2.0)
+    venv = _supersuit_fixed()
+    with pytest.raises(TypeError, match="seed"):
+        venv.seed(1.5)
+
+
+def test_rcl_and_the_adapter_load_no_supersuit():
+    code = "import sys, baselines.rcl, baselines.sb3_vecenv; print(any(m.startswith('supersuit') for m in sys.modules))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                            cwd=pathlib.Path(__file__).resolve().parents[1])
+    assert result.stdout.strip() == "False"
