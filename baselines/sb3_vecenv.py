@@ -42,7 +42,8 @@ class CommVecEnv(VecEnv):
     - ``"observation"``: ``Box(C, S, S)`` the agent's own observation planes;
     - ``"messages"``: ``MultiBinary((K-1)·bits)`` the bits it received this step, sender-major;
     - ``"state"`` (when ``centralised_state``): ``Box(2K, S, S)`` the global state from the agent's vantage: its own
-      position and goal planes first, then every other agent's in agent order. Only a critic should read it.
+      position and goal planes first, then every other agent's in agent order, then any plane every agent shares
+      (e.g. an obstacle map; :func:`commgrid.state.vantage_plane_index`). Only a critic should read it.
 
     Actions: ``MultiDiscrete([5] + [2] * bits)``, the move then the bits the agent sends (with ``no_comm``:
     ``MultiDiscrete([5])``; the adapter then sends all-zero messages and replaces every received message by zeros,
@@ -70,7 +71,8 @@ class CommVecEnv(VecEnv):
 
     Raises:
         TypeError: if ``venv`` is not a VectorCommChannel.
-        ValueError: for fewer than 2 agents or a bad ``symbol_bits``.
+        ValueError: for fewer than 2 agents, an ``observation_layout`` other than ``"chw"`` or a bad
+            ``symbol_bits``.
 
     Example:
         >>> import commgrid
@@ -97,6 +99,12 @@ class CommVecEnv(VecEnv):
             raise TypeError(f"venv must be a wrappers.VectorCommChannel, got {type(venv).__name__}")
         if venv.num_agents < 2:
             raise ValueError(f"CommVecEnv needs at least 2 agents to communicate, got num_agents={venv.num_agents}")
+        layout = getattr(venv, "layout", "chw")
+        if layout != "chw":
+            raise ValueError(
+                "CommVecEnv reads the grid planes channels-first (its vantage reordering and RCL's convolutions): "
+                f"build the env with observation_layout='chw' (the default), got observation_layout={layout!r}"
+            )
         symbol_bits = positive_int("symbol_bits", symbol_bits)
         self.venv = venv
         self.centralised_state = bool(centralised_state)
@@ -114,7 +122,8 @@ class CommVecEnv(VecEnv):
         if self.centralised_state:
             observation_spaces["state"] = venv.state_space
         action_space = spaces.MultiDiscrete([self.num_moves] + ([] if self.no_comm else [2] * bits))
-        self._plane_index = vantage_plane_index(k)
+        # planes after the 2K per-agent ones (e.g. an obstacle map) are shared and stay last from every vantage
+        self._plane_index = vantage_plane_index(k, shared_planes=venv.state_space.shape[0] - 2 * k)
         self._symbol_starts = np.arange(0, bits, symbol_bits)
         self.symbol_bits = symbol_bits
         self.symbols_delivered = 0

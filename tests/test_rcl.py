@@ -848,3 +848,11 @@ def test_a_fresh_env_when_asked_or_given(saved_rcl):
     assert resumed.model._last_obs is not None and fresh.model._last_obs is None
     given = RCL.load(path, env=commgrid.make_vector("commgrid/HiddenGoalNoisyComm-v0", 2, **ENV_KWARGS))
     assert given.model._last_obs is None
+
+
+def test_other_env_options_train_or_are_refused_by_name():
+    model = RCL("commgrid/HiddenGoalComm-v0", n_envs=2, env_kwargs={"size": 3, "message_space": "multidiscrete"},
+                policy_kwargs=TINY, n_steps=4, batch_size=16)
+    assert model.learn(8).num_timesteps == 8
+    with pytest.raises(ValueError, match="observation_layout='hwc'"):
+        RCL("commgrid/HiddenGoalComm-v0", n_envs=2, env_kwargs={"size": 3, "observation_layout": "hwc"})

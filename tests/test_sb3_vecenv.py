@@ -398,3 +398,27 @@ def test_rcl_and_the_adapter_load_no_supersuit():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                             cwd=pathlib.Path(__file__).resolve().parents[1])
     assert result.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("layout", ["hwc", "flat"])
+def test_other_observation_layouts_are_refused_by_name(layout):
+    venv = commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, size=3, observation_layout=layout)
+    with pytest.raises(ValueError, match=f"observation_layout='chw'.*got observation_layout='{layout}'"):
+        CommVecEnv(venv)
+    assert CommVecEnv(commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, size=3, observation_layout="chw"))
+
+
+def test_shared_state_planes_stay_last_from_every_vantage():
+    venv = commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, size=5, message_bits=4)
+    plain_state = venv.state
+    shared = np.random.default_rng(0).integers(0, 2, (2, 1, 5, 5)).astype(np.float32)  # e.g. an obstacle map
+    venv.state_space = spaces.Box(0, 1, (5, 5, 5), np.float32)
+    venv.state = lambda: np.concatenate([plain_state(), shared], axis=1)
+    env = CommVecEnv(venv)
+    obs = env.reset()
+    assert obs["state"].shape == (4, 5, 5, 5)
+    state = venv.state()
+    for world in range(2):
+        for agent, order in enumerate(vantage_plane_index(2, shared_planes=1)):
+            np.testing.assert_array_equal(obs["state"][world * 2 + agent], state[world, order])
+            np.testing.assert_array_equal(obs["state"][world * 2 + agent, -1], shared[world, 0])
