@@ -35,6 +35,7 @@ from baselines.codec import SharedKey
 from baselines.estimators import KeyContext, MessageEstimator, estimator_arguments, make_estimator
 from baselines.logger import TrainingLogger, make_logger
 from baselines.networks import Actor, CentralCritic, NetworkConfig, network_config
+from baselines.policy import ParallelPolicy
 from baselines.snapshot import capture_state, restore_state
 from baselines.threads import torch_threads
 from commgrid.state import vantage_plane_index
@@ -665,6 +666,18 @@ class DiffComm:
         message = np.zeros((n, k, self.env.message_bits), dtype=bool) if bits is None else bits
         new_state = ExecutionState(state.episode.copy(), state.step + 1, hidden, z)
         return {"action": actions.reshape(n, k).numpy().astype(np.int64), "message": message}, new_state
+
+    def policy(self, agents: list[str] | None = None, deterministic: bool = True) -> ParallelPolicy:
+        """A policy for a PettingZoo ``ParallelEnv`` of this task: ``reset()`` per episode, ``act(observations)``.
+
+        Args:
+            agents: the env's ``possible_agents`` (default commgrid's ``agent_0 … agent_{K-1}``).
+            deterministic: most likely actions (True) or sampled from the model's execution generator.
+
+        Returns:
+            A :class:`baselines.policy.ParallelPolicy`.
+        """
+        return ParallelPolicy(self, agents, deterministic)
 
     # ------------------------------------------------------------------------------------------------ persistence
     def _config(self) -> dict[str, Any]:

@@ -217,21 +217,82 @@ LEARN = {"n_envs": 32, "n_steps": 8, "learning_rate": 2e-3, "seed": 0, "env_kwar
 
 
 @pytest.fixture(scope="module")
-def trained_lengths():
-    lengths = {}
-    for estimator in ("none", "dither", "real"):
-        model = DiffComm("commgrid/HiddenGoalComm-v0", estimator=estimator, **LEARN).learn(100_000)
-        lengths[estimator] = evaluate(model, "commgrid/HiddenGoalComm-v0", n_episodes=256, seed=1,
-                                      message_bits=model.env.message_bits, **SMALL).lengths
-    return lengths
+def trained_models():
+    return {estimator: DiffComm("commgrid/HiddenGoalComm-v0", estimator=estimator, **LEARN).learn(100_000)
+            for estimator in ("none", "dither", "real")}
 
 
+@pytest.fixture(scope="module")
+def trained_lengths(trained_models):
+    return {estimator: evaluate(model, "commgrid/HiddenGoalComm-v0", n_episodes=256, seed=1,
+                                message_bits=model.env.message_bits, **SMALL).lengths
+            for estimator, model in trained_models.items()}
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("estimator", ["dither", "real"])
 def test_communication_beats_silence(trained_lengths, estimator):
     talk, silent = trained_lengths[estimator], trained_lengths["none"]
     standard_error = np.sqrt(talk.var() / len(talk) + silent.var() / len(silent))
     assert talk.mean() < 0.6 * silent.mean()
     assert silent.mean() - talk.mean() > 5 * standard_error
+
+
+def pettingzoo_episodes(model: DiffComm, env_id: str, n_episodes: int, seed: int, deterministic: bool = True,
+                        **env_kwargs) -> tuple[np.ndarray, np.ndarray]:
+    """(lengths, solved) of episodes played through ``pettingzoo.make("parallel", ...)`` with ``model.policy()``."""
+    pettingzoo = pytest.importorskip("pettingzoo")
+    env = pettingzoo.make("parallel", env_id, **env_kwargs)
+    policy = model.policy(deterministic=deterministic)
+    lengths, solved = [], []
+    for episode in range(n_episodes):
+        observations, _ = env.reset(seed=seed if episode == 0 else None)
+        policy.reset()
+        steps, terminated = 0, False
+        while env.agents:
+            observations, _, terminations, _, _ = env.step(policy.act(observations))
+            steps, terminated = steps + 1, any(terminations.values())
+        lengths.append(steps)
+        solved.append(terminated)
+    return np.array(lengths), np.array(solved)
+
+
+@pytest.mark.slow
+def test_a_trained_model_solves_episodes_in_a_pettingzoo_loop(trained_models):
+    lengths, solved = pettingzoo_episodes(trained_models["dither"], "commgrid/HiddenGoalComm-v0", 128, seed=3,
+                                          **SMALL)
+    silent_lengths, _ = pettingzoo_episodes(trained_models["none"], "commgrid/HiddenGoalComm-v0", 128, seed=3,
+                                            **SMALL)
+    assert solved.mean() > 0.8
+    assert lengths.mean() < 0.6 * silent_lengths.mean()
+
+
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_the_pettingzoo_policy_acts_as_predict_on_the_batched_face(deterministic):
+    """Same seed, same key counters, same channel noise: the PettingZoo loop replays the one-world batched run."""
+    kwargs = {"size": 3, "max_cycles": 6}
+    env_id = "commgrid/HiddenGoalNoisyComm-v0"
+    played, replayed = (small_model("noisy_dither", env_id, n_envs=2, env_kwargs=kwargs) for _ in range(2))
+    pettingzoo = pytest.importorskip("pettingzoo")
+    env = pettingzoo.make("parallel", env_id, **kwargs)
+    policy = played.policy(deterministic=deterministic)
+    loop_actions = []
+    for episode in range(4):
+        observations, _ = env.reset(seed=7 if episode == 0 else None)
+        policy.reset()
+        while env.agents:
+            actions = policy.act(observations)
+            loop_actions.append([(actions[a]["action"], actions[a]["message"].tolist()) for a in env.possible_agents])
+            observations, *_ = env.step(actions)
+    venv = commgrid.make_vector(env_id, 1, **kwargs)
+    obs, _ = venv.reset(seed=7)
+    state, start, batched_actions = None, np.array([True]), []
+    while len(batched_actions) < len(loop_actions):
+        act, state = replayed.predict(obs, state, start, deterministic=deterministic)
+        batched_actions.append([(act["action"][0, i], act["message"][0, i].tolist()) for i in range(2)])
+        obs, _, terminated, truncated, _ = venv.step(act["action"], act["message"])
+        start = terminated | truncated
+    assert loop_actions == batched_actions
 
 
 def test_logs_the_fixed_keys(tmp_path):
