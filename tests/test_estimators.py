@@ -57,7 +57,9 @@ def sender_signatures(est: MessageEstimator, num_worlds: int, num_agents: int) -
         raw = torch.stack((torch.cos(angle), torch.sin(angle)), dim=-1).reshape(num_agents, -1)
     elif est.name == "gumbel":
         raw = 30.0 * torch.nn.functional.one_hot(agent.long(), est.levels).float().reshape(num_agents, -1)
-    elif est.name == "dru":
+    elif est.name in ("dru", "reinforce"):  # near-certain bits: the sample is the signature
+        element = torch.arange(est.output_dim)[None, :].expand(num_agents, est.output_dim)
+        agent = agent[:, :1].expand(num_agents, est.output_dim)
         raw = torch.where(((element >> agent.long()) & 1).bool(), 30.0, -30.0)
     else:
         raw = torch.logit(0.1 + 0.4 * agent)
@@ -71,6 +73,8 @@ def expected_input(est: MessageEstimator, sender: int) -> torch.Tensor:
         return torch.nn.functional.one_hot(torch.tensor(sender), est.levels).float().repeat(est.message_length)
     if est.name == "dru":
         return (signatures > 0).float()
+    if est.name == "reinforce":
+        return (signatures > 0.5).float()
     return signatures
 
 
@@ -104,6 +108,7 @@ def test_sender_index_matches_the_wrappers_convention():
         ("noisy_dither", True, 20, 20, 40),
         ("gumbel", True, 160, 160, 40),
         ("dru", True, 10, 10, 10),
+        ("reinforce", True, 40, 40, 40),
     ],
 )
 def test_factory_dimensions(name, uses_bits, output_dim, input_dim, bits):
@@ -170,6 +175,7 @@ ALL_MODES = [
     ("gumbel", True),
     ("dru", True),
     ("dru", False),
+    ("reinforce", True),
 ]
 
 
@@ -202,13 +208,64 @@ def test_gradient_reaches_only_the_senders_of_a_receiver(name, training):
     raw = torch.randn(num_worlds, num_agents, est.output_dim, generator=torch.Generator().manual_seed(9))
     z = est.head(raw).detach().requires_grad_(True)
     inputs = send(est, z, context(num_worlds, training=training))
-    if name == "dru" and not training:
+    if (name == "dru" and not training) or name == "reinforce":  # no gradient path through the channel
         assert not inputs.requires_grad
         return
     weights = torch.randn(inputs[:, 0].shape, generator=torch.Generator().manual_seed(1))
     (inputs[:, 0] * weights).sum().backward()
     assert torch.count_nonzero(z.grad[:, 0]) == 0
     assert torch.count_nonzero(z.grad[:, 1]) > 0 and torch.count_nonzero(z.grad[:, 2]) > 0
+
+
+def test_the_registry_is_keyed_by_the_classes_names():
+    from baselines.estimators import ESTIMATORS
+
+    assert tuple(ESTIMATORS) == ESTIMATOR_NAMES
+    assert all(estimator.name == name for name, estimator in ESTIMATORS.items())
+    assert {type(make_estimator(name)) for name in ESTIMATOR_NAMES} == set(ESTIMATORS.values())
+
+
+@pytest.mark.parametrize("name", ["dither", "noisy_dither", "gumbel", "reinforce"])
+def test_the_receiver_decodes_from_the_bits_and_the_key_alone(name):
+    """decode = attach_gradient(z, decode_bits(received, ctx)): the values need no z, the gradient path adds none."""
+    est = make_estimator(name, message_length=4, levels=8)
+    raw = torch.randn(5, 3, est.output_dim, generator=torch.Generator().manual_seed(13))
+    z = est.head(raw)
+    ctx = context(5)
+    received = deliver(flip_bits(est.encode(z, ctx), np.random.default_rng(14)))
+    pure = est.decode_bits(received, ctx)
+    assert not pure.requires_grad and pure.shape == (5, 3, 2 * est.input_dim)
+    torch.testing.assert_close(est.decode(z, received, ctx).detach(), pure, rtol=0, atol=1e-6)
+    torch.testing.assert_close(est.attach_gradient(z, pure, ctx).detach(), pure, rtol=0, atol=1e-6)
+
+
+def test_estimators_without_bits_have_nothing_to_decode_from_bits():
+    with pytest.raises(ValueError, match="no bits"):
+        make_estimator("real").decode_bits(np.zeros((1, 2, 10), bool), context(1))
+
+
+def test_reinforce_samples_bits_at_their_probabilities_from_the_context_generator():
+    est = make_estimator("reinforce", message_length=1, levels=4)  # 2 bits
+    p = torch.tensor([0.1, 0.7]).expand(4000, 2, 2)
+    global_state = torch.get_rng_state()
+    bits = est.encode(p, context(4000, generator_seed=3))
+    assert torch.equal(global_state, torch.get_rng_state())
+    np.testing.assert_array_equal(bits, est.encode(p, context(4000, generator_seed=3)))
+    frequency = bits.reshape(-1, 2).mean(axis=0)
+    assert np.all(np.abs(frequency - [0.1, 0.7]) < 5 * np.sqrt(0.25 / 8000))
+    np.testing.assert_array_equal(est.encode(p, context(4000, generator_seed=None))[0, 0], [False, True])
+    log_prob = est.log_prob(p[:1], np.array([[[True, False], [False, True]]]))
+    torch.testing.assert_close(log_prob, torch.log(torch.tensor([[0.1 * 0.3, 0.9 * 0.7]])))
+    entropy = -(p[0, 0] * p[0, 0].log() + (1 - p[0, 0]) * (1 - p[0, 0]).log()).sum()
+    torch.testing.assert_close(est.entropy(p[:1]), entropy.expand(1, 2))
+
+
+def test_reinforce_options_are_checked():
+    assert make_estimator("reinforce", message_length=5, levels=2).bits == 5
+    assert make_estimator("reinforce", entropy_coef=0.01).entropy_coef == 0.01
+    for value, error in ((-0.1, ValueError), (float("nan"), ValueError), ("0", TypeError)):
+        with pytest.raises(error, match="entropy_coef"):
+            make_estimator("reinforce", entropy_coef=value)
 
 
 def test_none_gives_zeros_without_gradient():
