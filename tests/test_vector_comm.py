@@ -6,16 +6,24 @@ import numpy as np
 import pettingzoo
 import pettingzoo.test as pzt
 import pytest
+from gymnasium import spaces
 
 import commgrid
 from commgrid import COMM_ENV_IDS, GridVectorEnv, HiddenGoal
-from wrappers import BitFlip, CommChannel, GilbertElliott, MessageDrop, NoisyChannel, VectorCommChannel
+from wrappers import BitFlip, CommChannel, GilbertElliott, MessageDrop, VectorCommChannel
+
+
+def make(face, env_id, **kwargs):
+    """``pettingzoo.make`` where pettingzoo has a registry (>= 1.27), else commgrid's own builders of the id."""
+    if commgrid.PETTINGZOO_REGISTRY:
+        return pettingzoo.make(face, env_id, **kwargs)
+    return (commgrid.make_parallel if face == "parallel" else commgrid.make_aec)(env_id, **kwargs)
 
 
 @pytest.mark.parametrize("env_id", COMM_ENV_IDS)
 def test_comm_ids_pass_pettingzoo_checks(env_id):
-    pzt.parallel_api_test(pettingzoo.make("parallel", env_id), num_cycles=200)
-    pzt.api_test(pettingzoo.make("aec", env_id), num_cycles=100)
+    pzt.parallel_api_test(make("parallel", env_id), num_cycles=200)
+    pzt.api_test(make("aec", env_id), num_cycles=100)
 
 
 @pytest.mark.parametrize(
@@ -28,13 +36,13 @@ def test_comm_ids_pass_pettingzoo_checks(env_id):
     ],
 )
 def test_comm_ids_carry_the_paper_settings(env_id, noise):
-    env = pettingzoo.make("parallel", env_id)
+    env = make("parallel", env_id)
     assert env.action_space("agent_0")["message"].n == 40
     assert repr(getattr(env, "noise", None)) == noise
     venv = commgrid.make_vector(env_id, 3)
     assert venv.message_bits == 40
     assert repr(venv.noise) == noise
-    small = pettingzoo.make("parallel", env_id, message_bits=8, size=6)
+    small = make("parallel", env_id, message_bits=8, size=6)
     assert small.observation_space("agent_1")["messages"].n == 8
     assert small.unwrapped.world.size == 6
 
@@ -53,9 +61,7 @@ def test_both_faces_deliver_the_same_bits(noise_factory):
     """1200 steps: for the memoryless models, over three blocks of drawn-ahead masks (341 steps of 24 bits each)."""
     bits, seed = 12, 21
     kwargs = {"size": 5, "max_cycles": 20}
-    env = CommChannel(HiddenGoal(**kwargs), message_bits=bits)
-    if noise_factory() is not None:
-        env = NoisyChannel(env, noise_factory())
+    env = CommChannel(HiddenGoal(**kwargs), message_bits=bits, noise=noise_factory())
     venv = VectorCommChannel(GridVectorEnv(HiddenGoal, 1, **kwargs), bits, noise=noise_factory())
     obs, _ = env.reset(seed=seed)
     vobs, _ = venv.reset(seed=seed)
@@ -127,8 +133,35 @@ def test_batched_bad_input():
         venv.step(np.zeros((2, 2), dtype=np.int64), np.zeros((2, 2, 4)))
     with pytest.raises(ValueError, match="message_bits"):
         VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 0)
+    with pytest.raises(TypeError, match=r"message_bits must be an int, got 4\.0"):
+        VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4.0)
     with pytest.raises(TypeError, match="noise"):
         VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4, noise=0.1)
+    with pytest.raises(ValueError, match="distance_metric"):
+        VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4, distance_metric="euclid")
+    with pytest.raises(ValueError, match="message_space"):
+        VectorCommChannel(GridVectorEnv(HiddenGoal, 2), 4, message_space="bits")
+    for seed, error in ((-1, ValueError), (1.5, TypeError), (True, TypeError), (2**64, ValueError)):
+        with pytest.raises(error, match="seed"):
+            venv.reset(seed=seed)
+
+
+@pytest.mark.parametrize("not_an_env", [HiddenGoal(), "commgrid/HiddenGoal-v0", None, GridVectorEnv],
+                         ids=["parallel-env", "str", "none", "class"])
+def test_vector_comm_channel_refuses_what_is_not_a_batched_env(not_an_env):
+    with pytest.raises(TypeError, match=f"venv must be a batched env.*got {type(not_an_env).__name__}"):
+        VectorCommChannel(not_an_env)
+
+
+def test_batched_message_spaces_follow_the_option():
+    binary = VectorCommChannel(GridVectorEnv(HiddenGoal, 2, num_agents=3), 4)
+    assert binary.single_message_space == spaces.MultiBinary(4)
+    assert binary.single_messages_space == spaces.MultiBinary(8)
+    discrete = VectorCommChannel(GridVectorEnv(HiddenGoal, 2, num_agents=3), 4, message_space="multidiscrete")
+    assert discrete.single_message_space == spaces.MultiDiscrete([2] * 4, dtype=np.int8)
+    obs, _ = discrete.reset(seed=0)
+    obs, *_ = discrete.step(np.zeros((2, 3), dtype=np.int64), np.ones((2, 3, 4), dtype=np.int8))
+    assert all(discrete.single_messages_space.contains(row) for row in obs["messages"].reshape(-1, 8))
 
 
 @pytest.mark.parametrize("env_id", ["commgrid/HiddenGoalNoisyComm-v0", "commgrid/CoordinatedSearchNoisyComm-v0"])
