@@ -13,9 +13,12 @@ stable-baselines3 is never imported here: objects are recognised by their method
 
 from __future__ import annotations
 
+import os
+import time
+from pathlib import Path
 from typing import Any
 
-__all__ = ["TrainingCallback", "as_callback"]
+__all__ = ["PeriodicCheckpoint", "TrainingCallback", "as_callback"]
 
 
 class TrainingCallback:
@@ -83,3 +86,50 @@ def as_callback(callback: Any) -> TrainingCallback | None:
         True
     """
     return None if callback is None else TrainingCallback(callback)
+
+
+class PeriodicCheckpoint:
+    """A callback that saves the model (``model.save(path)``, atomic) every ``every_seconds`` of training.
+
+    A run killed at any moment resumes from its last checkpoint exactly: ``DiffComm.load(path)`` then ``learn`` with
+    the budget that was left (``reset_num_timesteps=False``) gives the run that was never interrupted.
+
+    Args:
+        path: the checkpoint file, replaced at each save.
+        every_seconds: wall-clock seconds between saves (0 saves after every update).
+        clock: the clock to read (for tests).
+
+    Example:
+        >>> import tempfile
+        >>> from baselines import DiffComm
+        >>> model = DiffComm("commgrid/HiddenGoalComm-v0", n_envs=2, n_steps=2, network="tiny", seed=0,
+        ...                  env_kwargs={"size": 3})
+        >>> saver = PeriodicCheckpoint(Path(tempfile.mkdtemp()) / "model.pt", every_seconds=0)
+        >>> _ = model.learn(8, callback=saver)
+        >>> saver.saves
+        2
+    """
+
+    def __init__(self, path: str | os.PathLike, every_seconds: float = 300.0, clock: Any = time.monotonic) -> None:
+        from wrappers._checks import check_real
+
+        self.path = Path(path)
+        self.every_seconds = check_real("every_seconds", every_seconds, minimum=0.0)
+        self.clock = clock
+        self.saves = 0
+        self._last: float | None = None
+        self.model: Any = None
+
+    def init_callback(self, model: Any) -> None:
+        """Remember the model and start the clock."""
+        self.model = model
+        self._last = self.clock()
+
+    def on_step(self) -> bool:
+        """Save when the interval has passed; never stops training."""
+        now = self.clock()
+        if self._last is None or now - self._last >= self.every_seconds:
+            self.model.save(self.path)
+            self.saves += 1
+            self._last = now
+        return True

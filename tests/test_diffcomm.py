@@ -453,6 +453,27 @@ def test_resume_with_an_episode_budget(tmp_path):
     assert same_run(uninterrupted, resumed)
 
 
+def test_a_run_killed_after_a_periodic_checkpoint_resumes_exactly(tmp_path):
+    from baselines.callbacks import PeriodicCheckpoint
+
+    uninterrupted = small_model().learn(total_episodes=40)
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_third_update(model):
+        if model.num_timesteps == 3 * 32:
+            raise Killed
+
+    with pytest.raises(Killed):
+        small_model().learn(total_episodes=40, callback=[PeriodicCheckpoint(tmp_path / "model.pt", 0),
+                                                         kill_after_third_update])
+    resumed = DiffComm.load(tmp_path / "model.pt")
+    assert resumed.num_timesteps == 3 * 32
+    resumed.learn(total_episodes=40 - resumed.num_episodes, reset_num_timesteps=False)
+    assert same_run(uninterrupted, resumed)
+
+
 def test_a_fresh_model_round_trips_and_trains_like_the_original(tmp_path):
     loaded = DiffComm.load(small_model(seed=5).save(tmp_path / "model.pt"))
     assert same_run(small_model(seed=5).learn(64), loaded.learn(64))
