@@ -309,8 +309,8 @@ def test_logs_the_fixed_keys(tmp_path):
 # ---------------------------------------------------------------------------------------------------------------
 # reinforce: the paper's RCL in the same actor-critic
 # ---------------------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("entropy_coef", [0.0, 0.1])
-def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy_coef, monkeypatch):
+@pytest.mark.parametrize("entropy_coef, num_agents", [(0.0, 2), (0.1, 2), (0.0, 3)])
+def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy_coef, num_agents, monkeypatch):
     """∂loss/∂(message-head bias) = −Σ (b − p)·Σ_{j≠i} A_j(t+1) / (T·N·K) − c·Σ p(1−p)·log((1−p)/p) / (T·N·K)."""
     probabilities = []
     original_encode = ReinforceEstimator.encode
@@ -321,7 +321,8 @@ def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy
 
     monkeypatch.setattr(ReinforceEstimator, "encode", spy)
     model = small_model("reinforce", n_envs=3, n_steps=5, message_length=2, levels=4,
-                        estimator_kwargs={"entropy_coef": entropy_coef}, env_kwargs={"size": 3, "max_cycles": 3})
+                        estimator_kwargs={"entropy_coef": entropy_coef},
+                        env_kwargs={"size": 3, "max_cycles": 3, "num_agents": num_agents})
     rollout = model.collect_rollouts()
     assert rollout.dones.any()  # episode ends inside the rollout: their bits are never received
     loss, _ = model.loss(rollout)
