@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import P01, P10, binomial_tolerance, flip_bits
 from scipy import stats
 
 from baselines.codec import (
@@ -20,18 +21,8 @@ from baselines.codec import (
 )
 
 ALPHA = 1e-3
-P01, P10 = 0.1, 0.05
 
 
-def five_se(p: float, n: int) -> float:
-    """Five standard errors of a frequency with probability p over n trials."""
-    return 5 * math.sqrt(p * (1 - p) / n)
-
-
-def flip_bits(bits: np.ndarray, rng: np.random.Generator, p01: float = P01, p10: float = P10) -> np.ndarray:
-    """Asymmetric bit-flip channel: 0 -> 1 with probability p01, 1 -> 0 with probability p10."""
-    draws = rng.random(bits.shape)
-    return bits ^ np.where(bits, draws < p10, draws < p01)
 
 
 def p_correct(symbol: int, num_bits: int, p01: float = P01, p10: float = P10) -> float:
@@ -133,7 +124,7 @@ def test_permutations_are_uniform_and_inverse_undoes_them():
     counts = torch.nn.functional.one_hot(perm, levels).reshape(-1, levels, levels).sum(0).numpy()
     trials = num_worlds * num_senders * num_elements
     frequency = counts / trials
-    assert np.all(np.abs(frequency - 1 / levels) < five_se(1 / levels, trials))
+    assert np.all(np.abs(frequency - 1 / levels) < binomial_tolerance(1 / levels, trials))
     inverse = inverse_permutation(perm)
     assert torch.equal(torch.gather(perm, -1, inverse), identity)
     assert torch.equal(torch.gather(inverse, -1, perm), identity)
@@ -320,7 +311,7 @@ def test_encrypted_symbol_error_rate_is_the_same_for_every_symbol(bit_flip_runs)
     assert expected == pytest.approx(1 - 0.925**4) and expected == pytest.approx(0.268, abs=5e-4)
     for symbol in range(16):
         wrong = run["decrypted"][run["sent"] == symbol] != symbol
-        assert abs(wrong.mean() - expected) < five_se(expected, wrong.size), symbol
+        assert abs(wrong.mean() - expected) < binomial_tolerance(expected, wrong.size), symbol
 
 
 def test_unencrypted_symbol_error_rate_depends_on_the_symbol(bit_flip_runs):
@@ -329,7 +320,7 @@ def test_unencrypted_symbol_error_rate_depends_on_the_symbol(bit_flip_runs):
     assert expected.min() == pytest.approx(0.1855, abs=1e-4) and expected.max() == pytest.approx(0.3439, abs=1e-4)
     for symbol in range(16):
         wrong = run["decrypted"][run["sent"] == symbol] != symbol
-        assert abs(wrong.mean() - expected[symbol]) < five_se(expected[symbol], wrong.size), symbol
+        assert abs(wrong.mean() - expected[symbol]) < binomial_tolerance(expected[symbol], wrong.size), symbol
 
 
 def test_encrypted_error_angle_follows_eq2_for_every_symbol(bit_flip_runs):

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import flip_bits
 from scipy import integrate
 
 from baselines.codec import SharedKey, symbols_to_bits
@@ -16,14 +17,6 @@ from baselines.estimators import (
     make_estimator,
     sender_index,
 )
-
-P01, P10 = 0.1, 0.05
-
-
-def flip_bits(bits: np.ndarray, rng: np.random.Generator, p01: float = P01, p10: float = P10) -> np.ndarray:
-    """Asymmetric bit-flip channel: 0 -> 1 with probability p01, 1 -> 0 with probability p10."""
-    draws = rng.random(bits.shape)
-    return bits ^ np.where(bits, draws < p10, draws < p01)
 
 
 def deliver(bits: np.ndarray) -> np.ndarray:
