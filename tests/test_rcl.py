@@ -511,6 +511,35 @@ def test_a_budget_below_a_step_of_every_world_is_carried_to_the_next_call():
     assert model.learn(2).num_timesteps == 12
 
 
+class EpisodesPerRollout(BaseCallback):
+    def __init__(self, env):
+        super().__init__()
+        self.env, self.episodes = env, []
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.episodes.append(self.env.episodes_finished)
+
+
+def test_an_episode_budget_stops_at_the_first_update_that_reaches_it():
+    model = tiny_rcl(n_envs=4)  # episodes of at most 16 steps, rollouts of 32
+    model.learn(4 * 40)
+    before = model.num_episodes
+    seen = EpisodesPerRollout(model.env)
+    model.learn(total_episodes=25, callback=seen)
+    assert model.num_episodes >= before + 25 > seen.episodes[-2]
+    assert model.num_episodes == seen.episodes[-1]
+    steps = model.num_timesteps
+    model.learn(4 * 3, total_episodes=10**6)  # whichever comes first: the steps
+    assert model.num_timesteps == steps + 12
+    with pytest.raises(ValueError, match="needs a budget"):
+        model.learn()
+    with pytest.raises(ValueError, match="total_episodes"):
+        model.learn(total_episodes=0)
+
+
 @pytest.mark.slow
 def test_chunked_budgets_add_up_exactly():
     model = tiny_rcl(n_envs=16)

@@ -47,6 +47,7 @@ CHECKPOINT_KIND = "RCL"
 _FORMAT = 1
 _ZIP_MAGIC = b"PK\x03\x04"
 _ENTROPY_WEIGHTS = ("move_entropy_weight", "message_entropy_weight")
+_UNBOUNDED_STEPS = 2**40  # steps of the batch for an episode budget alone: never reached
 
 
 def _algo_class(algo: Any, recurrent: bool) -> type:
@@ -274,52 +275,80 @@ class RCL:
         self.model.set_logger(logger)
 
     def learn(
-        self, total_timesteps: int, callback: Any = None, progress_bar: bool = False, log_interval: int = 1
+        self,
+        total_timesteps: int | None = None,
+        callback: Any = None,
+        progress_bar: bool = False,
+        log_interval: int = 1,
+        total_episodes: int | None = None,
     ) -> RCL:
-        """Train for ``total_timesteps`` more env-steps (world-steps), exactly (see the class's "Budgets").
+        """Train for ``total_timesteps`` more env-steps (world-steps), exactly, and/or ``total_episodes`` more episodes.
+
+        With ``total_timesteps``, the budget is trained exactly (see the class's "Budgets"). With ``total_episodes``,
+        training stops at the first update (rollout boundary) by which that many more episodes have finished (so it
+        overshoots by the episodes of one rollout at most); :attr:`num_episodes` is the exact count. With both, it
+        stops at whichever comes first.
 
         Args:
-            total_timesteps: env-steps to add (≥ 1).
+            total_timesteps: env-steps to add (≥ 1), or None.
             callback: an SB3 callback, a list of them, or a callable ``(locals, globals) -> bool``; runs beside
                 RCL's :class:`~baselines.rcl.callbacks.RCLMetricsCallback`.
-            progress_bar: show SB3's progress bar.
+            progress_bar: show SB3's progress bar (of env-steps: unbounded with an episode budget alone).
             log_interval: write the logs every this many rollouts (SB3's A2C default of 100 suits its 5-step
                 rollouts, not RCL's).
+            total_episodes: finished episodes (of whole worlds) to add (≥ 1), or None.
 
         Returns:
             self.
 
         Raises:
-            TypeError / ValueError: for a budget or interval that is not a positive int.
+            TypeError / ValueError: for a budget or interval that is not a positive int, or no budget at all.
             ValueError: for a model loaded without an env.
 
         Example:
             >>> model = RCL("commgrid/HiddenGoalComm-v0", n_envs=2, env_kwargs={"size": 5}, n_steps=4, batch_size=8)
             >>> model.learn(7).num_timesteps, model.learn(1).num_timesteps  # 3 steps of 2 worlds, then the 4th
             (6, 8)
+            >>> model.learn(total_episodes=3).num_episodes >= 3
+            True
         """
-        total_timesteps = positive_int("total_timesteps", total_timesteps)
+        if total_timesteps is None and total_episodes is None:
+            raise ValueError("learn needs a budget: total_timesteps, total_episodes or both, got neither")
+        if total_timesteps is not None:
+            total_timesteps = positive_int("total_timesteps", total_timesteps)
+        if total_episodes is not None:
+            total_episodes = positive_int("total_episodes", total_episodes)
         log_interval = positive_int("log_interval", log_interval)
         if self.env is None:
             raise ValueError("this RCL has no env (loaded without one); load it again with env=...")
-        owed = self._carried_env_steps + total_timesteps
-        batch_steps, self._carried_env_steps = divmod(owed, self.env.num_worlds)
+        if total_timesteps is None:
+            batch_steps, carried = _UNBOUNDED_STEPS, self._carried_env_steps
+        else:
+            batch_steps, carried = divmod(self._carried_env_steps + total_timesteps, self.env.num_worlds)
         if batch_steps == 0:
+            self._carried_env_steps = carried
             return self
         callbacks: list[BaseCallback] = [RCLMetricsCallback(self.env)]
         extra = callback if isinstance(callback, list) else [] if callback is None else [callback]
         for item in extra:
             callbacks.append(item if isinstance(item, BaseCallback) else ConvertCallback(item))
         name = f"RCL_{self.config['algo']}{'_lstm' if self.config['recurrent'] else ''}"
-        with self._randomness.active(), torch_threads(self.config["num_threads"]):
-            self.model.learn(
-                batch_steps * self.env.num_envs,
-                callback=CallbackList(callbacks),
-                progress_bar=progress_bar,
-                log_interval=log_interval,
-                reset_num_timesteps=False,
-                tb_log_name=name,
-            )
+        if total_episodes is not None:
+            target = self.env.episodes_finished + total_episodes
+            self.model.stop_before_rollout = lambda: self.env.episodes_finished >= target
+        try:
+            with self._randomness.active(), torch_threads(self.config["num_threads"]):
+                self.model.learn(
+                    batch_steps * self.env.num_envs,
+                    callback=CallbackList(callbacks),
+                    progress_bar=progress_bar,
+                    log_interval=log_interval,
+                    reset_num_timesteps=False,
+                    tb_log_name=name,
+                )
+        finally:
+            self.model.stop_before_rollout = None
+        self._carried_env_steps = carried
         return self
 
     def predict(

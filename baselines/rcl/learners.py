@@ -18,6 +18,8 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from sb3_contrib import RecurrentPPO
 from sb3_contrib.common.recurrent.buffers import RecurrentDictRolloutBuffer, RecurrentRolloutBuffer
 from stable_baselines3 import A2C, PPO
@@ -30,14 +32,21 @@ __all__ = ["ExactA2C", "ExactPPO", "ExactRecurrentPPO"]
 
 
 class _ExactBudgetMixin:
-    """Collect no more steps than the budget of the current ``learn`` call leaves."""
+    """Collect no more steps than the budget of the current ``learn`` call leaves.
+
+    ``stop_before_rollout``, when set, is asked before each rollout (that is, after each update): True ends
+    training there, as an exhausted budget does (RCL's episode budgets).
+    """
+
+    stop_before_rollout: Callable[[], bool] | None = None
 
     def collect_rollouts(
         self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int
     ) -> bool:
-        """SB3's ``collect_rollouts``, for ``min(n_rollout_steps, steps left per env)`` steps; False if none is left."""
+        """SB3's ``collect_rollouts``, for ``min(n_rollout_steps, steps left per env)`` steps; False if none is left
+        or ``stop_before_rollout()`` says stop."""
         steps = min(n_rollout_steps, (self._total_timesteps - self.num_timesteps) // env.num_envs)
-        if steps < 1:
+        if steps < 1 or (self.stop_before_rollout is not None and self.stop_before_rollout()):
             return False
         self.rollout_buffer = self._buffer_of_length(steps)  # train() reads self.rollout_buffer
         return super().collect_rollouts(env, callback, self.rollout_buffer, steps)
