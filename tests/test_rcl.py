@@ -885,3 +885,47 @@ def test_other_env_options_train_or_are_refused_by_name():
     assert model.learn(8).num_timesteps == 8
     with pytest.raises(ValueError, match="observation_layout='hwc'"):
         RCL("commgrid/HiddenGoalComm-v0", n_envs=2, env_kwargs={"size": 3, "observation_layout": "hwc"})
+
+
+class StopAfter:
+    """A trainer-style callback: called once per update, False on the ``updates``-th call."""
+
+    def __init__(self, updates):
+        self.updates, self.calls, self.model = updates, 0, None
+
+    def init_callback(self, model):
+        self.model = model
+
+    def on_step(self):
+        self.calls += 1
+        return self.calls < self.updates
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("recurrent", [False, True])
+def test_a_run_killed_after_a_periodic_checkpoint_resumes_exactly(tmp_path, recurrent):
+    from baselines.callbacks import PeriodicCheckpoint
+
+    budget = 3 * 100 + 2  # 100 steps of the 3 worlds (rollouts of 32, 32, 32, 4), 2 env-steps carried
+    env_id = "commgrid/CoordinatedSearchNoisyComm-v0"
+    straight = tiny_rcl(env_id, recurrent=recurrent, n_envs=3, batch_size=48).learn(budget)
+    saver, stopper = PeriodicCheckpoint(tmp_path / "run.pt", every_seconds=0), StopAfter(2)
+    killed = tiny_rcl(env_id, recurrent=recurrent, n_envs=3, batch_size=48)
+    killed.learn(budget, callback=[saver, stopper])
+    assert saver.saves == 2 and stopper.model is killed and killed.num_timesteps == 3 * 64
+    resumed = RCL.load(tmp_path / "run.pt")
+    assert resumed.num_timesteps == 3 * 64
+    resumed.learn(budget - resumed.num_timesteps)
+    expected, actual = parameters(straight), parameters(resumed)
+    assert all(th.equal(expected[name], actual[name]) for name in expected)
+    assert resumed.num_timesteps == straight.num_timesteps == 3 * 100
+    assert [(i["r"], i["l"]) for i in resumed.model.ep_info_buffer] == [
+        (i["r"], i["l"]) for i in straight.model.ep_info_buffer
+    ]
+    assert resumed.learn(1).num_timesteps == straight.learn(1).num_timesteps == 3 * 101  # the same carry
+
+
+def test_a_callback_of_another_kind_is_refused():
+    model = tiny_rcl(n_envs=1, batch_size=64)
+    with pytest.raises(TypeError, match="callback must be"):
+        model.learn(4, callback=42)

@@ -291,8 +291,11 @@ class RCL:
 
         Args:
             total_timesteps: env-steps to add (≥ 1), or None.
-            callback: an SB3 callback, a list of them, or a callable ``(locals, globals) -> bool``; runs beside
-                RCL's :class:`~baselines.rcl.callbacks.RCLMetricsCallback`.
+            callback: an SB3 callback, a callable ``(locals, globals) -> bool`` (SB3's convention), an object with
+                ``on_step()`` that is called once per update with the RCL (as the trainers' callbacks, e.g.
+                :class:`baselines.callbacks.PeriodicCheckpoint`: it gets ``init_callback(rcl)`` first; False stops
+                training at that update; a checkpoint saved there resumes exactly), or a list of these; they run
+                beside RCL's :class:`~baselines.rcl.callbacks.RCLMetricsCallback`.
             progress_bar: show SB3's progress bar (of env-steps: unbounded with an episode budget alone).
             log_interval: write the logs every this many rollouts (SB3's A2C default of 100 suits its 5-step
                 rollouts, not RCL's).
@@ -329,13 +332,22 @@ class RCL:
             self._carried_env_steps = carried
             return self
         callbacks: list[BaseCallback] = [RCLMetricsCallback(self.env)]
-        extra = callback if isinstance(callback, list) else [] if callback is None else [callback]
-        for item in extra:
-            callbacks.append(item if isinstance(item, BaseCallback) else ConvertCallback(item))
+        per_update = []
+        for item in callback if isinstance(callback, list | tuple) else [] if callback is None else [callback]:
+            if isinstance(item, BaseCallback):
+                callbacks.append(item)
+            elif hasattr(item, "on_step"):
+                per_update.append(item)
+            elif callable(item):
+                callbacks.append(ConvertCallback(item))
+            else:
+                raise TypeError(
+                    f"callback must be an SB3 callback, an object with on_step() or a callable, got {item!r}"
+                )
         name = f"RCL_{self.config['algo']}{'_lstm' if self.config['recurrent'] else ''}"
-        if total_episodes is not None:
-            target = self.env.episodes_finished + total_episodes
-            self.model.stop_before_rollout = lambda: self.env.episodes_finished >= target
+        target = None if total_episodes is None else self.env.episodes_finished + total_episodes
+        hooks = _UpdateHooks(self, per_update, target)
+        self.model.stop_before_rollout = hooks.before_rollout
         try:
             with self._randomness.active(), torch_threads(self.config["num_threads"]):
                 self.model.learn(
@@ -346,6 +358,7 @@ class RCL:
                     reset_num_timesteps=False,
                     tb_log_name=name,
                 )
+            hooks.after_last_update()
         finally:
             self.model.stop_before_rollout = None
         self._carried_env_steps = carried
@@ -489,6 +502,7 @@ class RCL:
             True
         """
         config = {**self.config, "env_kwargs": env_kwargs_to_json(self.config["env_kwargs"])}
+        randomness, torch_random = self._randomness.to_json()  # as they are now, also when saved during learn
         meta = {
             "format": _FORMAT,
             "config": encode_classes(config, "config"),
@@ -509,13 +523,13 @@ class RCL:
                 ],
                 "recent_successes": [bool(success) for success in self.model.ep_success_buffer or ()],
             },
-            "randomness": self._randomness.to_json(),
+            "randomness": randomness,
             "run": None,
         }
         tensors = {
             "policy": self.policy.state_dict(),
             "optimizer": self.policy.optimizer.state_dict(),
-            "torch_random": self._randomness.torch_state,
+            "torch_random": torch_random,
             "predict_generator": self._predict_generator.get_state(),
         }
         if self.env is not None and self.model._last_obs is not None:
@@ -638,6 +652,43 @@ class RCL:
         self.model.ep_success_buffer = deque((bool(success) for success in progress["recent_successes"]), window)
         if self.env is not None:
             self.env.episodes_finished = self._saved_episodes
+
+
+class _UpdateHooks:
+    """What RCL asks between an update and the next rollout: per-update callbacks, then the episode budget.
+
+    SB3's loop alternates rollout and update; ``before_rollout`` runs at the start of each rollout, so after every
+    update but a call's last, which :meth:`after_last_update` covers.
+    """
+
+    def __init__(self, model: RCL, per_update: list[Any], episode_target: int | None) -> None:
+        self.model, self.per_update, self.episode_target = model, per_update, episode_target
+        self.rollouts = self.noticed = 0
+        self.stopped = False
+        for item in per_update:
+            if hasattr(item, "init_callback"):
+                item.init_callback(model)
+
+    def _notice_update(self) -> None:
+        if self.noticed < self.rollouts:  # an update happened since the last notice
+            self.noticed = self.rollouts
+            for item in self.per_update:
+                if item.on_step() is False:
+                    self.stopped = True
+
+    def before_rollout(self) -> bool:
+        """True to stop training here (a callback said so, or the episode budget is reached)."""
+        self._notice_update()
+        if self.stopped or (
+            self.episode_target is not None and self.model.env.episodes_finished >= self.episode_target
+        ):
+            return True
+        self.rollouts += 1
+        return False
+
+    def after_last_update(self) -> None:
+        """Tell the per-update callbacks about the call's last update."""
+        self._notice_update()
 
 
 @contextlib.contextmanager

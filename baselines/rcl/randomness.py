@@ -66,10 +66,17 @@ class PrivateRandomness:
             np.random.set_state(saved[0])
             torch.set_rng_state(saved[1])
 
-    def to_json(self) -> dict[str, Any]:
-        """The numpy state as JSON data (the torch state is a tensor: :attr:`torch_state`)."""
-        name, keys, position, has_gauss, cached = self.numpy_state
-        return {"numpy": [name, keys.tolist(), int(position), int(has_gauss), float(cached)]}
+    def current(self) -> tuple[Any, torch.Tensor]:
+        """The private numpy and torch states as they are now (inside :meth:`active`, the live global ones)."""
+        if self._depth:
+            return np.random.get_state(), torch.get_rng_state()
+        return self.numpy_state, self.torch_state
+
+    def to_json(self) -> tuple[dict[str, Any], torch.Tensor]:
+        """The current states (see :meth:`current`): numpy's as JSON data, torch's as a tensor."""
+        numpy_state, torch_state = self.current()
+        name, keys, position, has_gauss, cached = numpy_state
+        return {"numpy": [name, keys.tolist(), int(position), int(has_gauss), float(cached)]}, torch_state.clone()
 
     def load(self, data: dict[str, Any], torch_state: torch.Tensor) -> None:
         """Restore states saved by :meth:`to_json` and :attr:`torch_state`.
