@@ -103,12 +103,14 @@ class RCL:
     all-zero messages and every received message given to the policy is replaced by zeros, so nothing passes between
     agents even over a noisy channel; ``predict`` returns all-False messages.
 
-    Randomness: RCL never touches the global python, numpy or torch generators. SB3 draws from them (weight
-    initialisation, action sampling, minibatch shuffling), so RCL swaps in its own copies of their states for every
-    SB3 call and puts the caller's back after (:class:`~baselines.rcl.randomness.PrivateRandomness`); the sampled
-    :meth:`predict` draws from its own ``torch.Generator``. ``seed`` derives all of them and seeds the env's first
-    reset; the same seed gives the same parameters and actions, whatever the caller does with the global generators.
-    (CPU generators: on a CUDA device, torch's CUDA generators are not isolated.)
+    Randomness: RCL leaves the global python, numpy and torch generators as they were. SB3 draws from numpy's and
+    torch's (weight initialisation, action sampling, minibatch shuffling), so RCL swaps in its own copies of their
+    states around SB3's construction and training and puts the caller's back after
+    (:class:`~baselines.rcl.randomness.PrivateRandomness`; callbacks run inside, on RCL's copies); SB3 never gets the
+    seed, so it never reseeds them or python's. The sampled :meth:`predict` draws from RCL's own ``torch.Generator``.
+    ``seed`` derives all of them and seeds the env's first reset; the same seed gives the same parameters and actions,
+    whatever the caller does with the global generators. (CPU generators: on a CUDA device, torch's CUDA generators
+    are not isolated.)
 
     Threads: torch runs with ``num_threads`` threads inside ``learn`` and ``predict`` (the previous count is restored
     after); small networks on 2 cores run fastest single-threaded. ``None`` leaves torch's setting alone.
