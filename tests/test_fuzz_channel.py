@@ -43,8 +43,14 @@ def actions_strategy():
         st.fixed_dictionaries({"action": move, "message": message_arrays(), "extra": st.just(1)}),
         ANY_VALUE,
     )
+    valid = st.fixed_dictionaries({"action": st.integers(0, 4), "message": hnp.arrays(
+        st.sampled_from([np.int8, np.int64, np.bool_]), (BITS,), elements=st.integers(0, 1))})
     agents = st.sampled_from(["agent_0", "agent_1", "agent_2"])
-    return st.one_of(st.dictionaries(agents, action, max_size=3), ANY_VALUE)
+    return st.one_of(
+        st.fixed_dictionaries({"agent_0": valid, "agent_1": st.one_of(valid, action)}),  # often well-formed
+        st.dictionaries(agents, action, max_size=3),
+        ANY_VALUE,
+    )
 
 
 def comm_env(noise):
