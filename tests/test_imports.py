@@ -62,8 +62,6 @@ def test_every_id_builds_and_steps_on_every_face_without_the_extra():
 def test_baselines_without_the_extra_names_the_extra():
     """The console script (baselines.cli) and `import baselines` say which extra to install."""
     result = run_python(HIDE_EXTRA + "import baselines.cli", check=False)
-    if "commgrid[baselines]" not in result.stderr:
-        pytest.xfail("baselines/__init__.py (the trainer's) does not yet raise an ImportError naming the extra")
     assert result.returncode != 0
     assert re.search(r"ImportError: .*commgrid\[baselines\]", result.stderr)
 
