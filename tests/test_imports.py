@@ -62,8 +62,6 @@ def test_every_id_builds_and_steps_on_every_face_without_the_extra():
 def test_baselines_without_the_extra_names_the_extra():
     """The console script (baselines.cli) and `import baselines` say which extra to install."""
     result = run_python(HIDE_EXTRA + "import baselines.cli", check=False)
-    if "commgrid[baselines]" not in result.stderr:
-        pytest.xfail("baselines/__init__.py (the trainer's) does not yet raise an ImportError naming the extra")
     assert result.returncode != 0
     assert re.search(r"ImportError: .*commgrid\[baselines\]", result.stderr)
 
@@ -81,6 +79,18 @@ def test_an_unrelated_package_of_the_same_name_is_named_when_it_shadows_ours(pac
     assert f"`import {package}` would load {fake}" in message
     assert f"not commgrid's own {package!r} package (expected at {ROOT / package})" in message
     assert "Fix: " in message
+
+
+def test_an_unrelated_wrappers_installed_over_ours_is_named(tmp_path):
+    """Both distributions in one site-packages: the other's __init__.py has replaced ours beside our modules."""
+    import shutil
+
+    for package in ("commgrid", "wrappers", "baselines"):
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    (tmp_path / "wrappers" / "__init__.py").write_text('"""Someone else\'s wrappers."""\n')
+    result = subprocess.run([sys.executable, "-c", "import commgrid"], capture_output=True, text=True, cwd=tmp_path)
+    assert result.returncode != 0
+    assert "__init__.py (written over ours), which is not commgrid's own 'wrappers' package" in result.stderr
 
 
 def test_our_own_packages_pass_the_shadow_check():
