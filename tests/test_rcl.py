@@ -13,6 +13,7 @@ import numpy as np
 import pettingzoo
 import pytest
 import torch as th
+from conftest import assert_frequency, binomial_tolerance
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
@@ -121,7 +122,7 @@ def test_trains_on_every_comm_id_and_logs_the_metrics(env_id, algo, recurrent):
         low, high = symbol_error_bounds(*NOISE[name])
         per_rollout = env.symbols_delivered // (2048 // (model.model.n_steps * 4))
         for fraction, n in ((fraction_logged, per_rollout), (fraction_total, env.symbols_delivered)):
-            slack = 5 * np.sqrt(0.25 / n)
+            slack = binomial_tolerance(0.5, n)  # the widest tolerance, whatever the rate
             assert low - slack <= fraction <= high + slack
 
 
@@ -274,7 +275,7 @@ def test_no_comm_ignores_messages_and_sends_none():
     assert "train/message_bit_entropy" not in last
     n = model.env.symbols_delivered
     expected = 1 - 0.9**4  # zeros flip to one w.p. 0.1
-    assert abs(model.env.symbols_corrupted / n - expected) < 5 * np.sqrt(expected * (1 - expected) / n)
+    assert_frequency(model.env.symbols_corrupted, n, expected)
     obs = comm_obs("commgrid/HiddenGoalNoisyComm-v0")
     silent = {**obs, "messages": np.zeros_like(obs["messages"])}
     loud = {**obs, "messages": np.ones_like(obs["messages"])}
@@ -328,7 +329,8 @@ def test_grouped_distribution_samples_its_probabilities():
     expected = [probs[0, :5].numpy(), probs[0, 5:7].numpy(), probs[0, 7:].numpy()]
     for column, p in enumerate(expected):
         frequency = np.bincount(samples[:, column], minlength=len(p)) / n
-        np.testing.assert_array_less(np.abs(frequency - p), 5 * np.sqrt(p * (1 - p) / n))
+        for count, probability in zip(frequency * n, p, strict=True):
+            assert_frequency(count, n, probability)
 
 
 @pytest.mark.parametrize(

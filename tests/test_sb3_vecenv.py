@@ -10,6 +10,7 @@ import sys
 import numpy as np
 import pytest
 import torch as th
+from conftest import assert_frequency
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.monitor import Monitor
@@ -226,8 +227,7 @@ def test_symbol_counters_match_the_bit_flip_rates():
     assert env.symbols_delivered == n
     bit_error = 0.5 * 0.1 + 0.5 * 0.05  # uniform random bits through BitFlip(0.1, 0.05)
     expected = 1 - (1 - bit_error) ** 4
-    fraction = env.symbols_corrupted / n
-    assert abs(fraction - expected) < 5 * np.sqrt(expected * (1 - expected) / n)
+    assert_frequency(env.symbols_corrupted, n, expected)
     clean = make_env(num_envs=4)
     clean.reset()
     clean.step(random_actions(clean, rng))
