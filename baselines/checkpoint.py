@@ -21,7 +21,7 @@ import torch
 
 from commgrid._io import atomic_write_bytes
 
-__all__ = ["MAGIC", "Checkpoint", "CheckpointError", "load_checkpoint", "save_checkpoint"]
+__all__ = ["MAGIC", "Checkpoint", "CheckpointError", "checkpoint_kind", "load_checkpoint", "save_checkpoint"]
 
 MAGIC = b"COMMGRID-CHECKPOINT 1\n"
 _MAX_HEADER_BYTES = 1 << 24
@@ -85,6 +85,37 @@ def save_checkpoint(path: str | os.PathLike, kind: str, meta: dict, tensors: Any
     return target
 
 
+def _read_header(source: Path) -> tuple[bytes, int, dict]:
+    """The file's bytes, the end of its header line and the header, or a CheckpointError naming the file."""
+    try:
+        data = source.read_bytes()
+    except OSError as error:
+        raise CheckpointError(f"{source}: cannot be read ({error.strerror or error})") from None
+    if not data.startswith(MAGIC):
+        raise CheckpointError(f"{source}: not a commgrid checkpoint (no {MAGIC.strip().decode()!r} header)")
+    end = data.find(b"\n", len(MAGIC), len(MAGIC) + _MAX_HEADER_BYTES)
+    if end < 0:
+        raise CheckpointError(f"{source}: the checkpoint's header is truncated or damaged")
+    try:
+        header = json.loads(data[len(MAGIC) : end])
+        if not (isinstance(header["sha256"], str) and isinstance(header["kind"], str)
+                and isinstance(header["payload_bytes"], int) and isinstance(header["meta"], dict)):
+            raise TypeError
+    except (ValueError, KeyError, TypeError):
+        raise CheckpointError(f"{source}: the checkpoint's header is damaged") from None
+    return data, end, header
+
+
+def checkpoint_kind(path: str | os.PathLike) -> str:
+    """The kind a checkpoint declares (``"DiffComm"``, ``"RCL"``, ...), read from its header alone.
+
+    Raises:
+        CheckpointError: if the file is missing or has no commgrid checkpoint header (the checksum is verified only by
+            :func:`load_checkpoint`).
+    """
+    return _read_header(Path(path))[2]["kind"]
+
+
 def load_checkpoint(path: str | os.PathLike, kind: str | None = None) -> Checkpoint:
     """Read and verify a checkpoint written by :func:`save_checkpoint`.
 
@@ -97,21 +128,9 @@ def load_checkpoint(path: str | os.PathLike, kind: str | None = None) -> Checkpo
             does not match), or is of another kind. Nothing in the file is unpickled before the checksum matches.
     """
     source = Path(path)
-    try:
-        data = source.read_bytes()
-    except OSError as error:
-        raise CheckpointError(f"{source}: cannot be read ({error.strerror or error})") from None
-    if not data.startswith(MAGIC):
-        raise CheckpointError(f"{source}: not a commgrid checkpoint (no {MAGIC.strip().decode()!r} header)")
-    end = data.find(b"\n", len(MAGIC), len(MAGIC) + _MAX_HEADER_BYTES)
-    if end < 0:
-        raise CheckpointError(f"{source}: the checkpoint's header is truncated or damaged")
-    try:
-        header = json.loads(data[len(MAGIC) : end])
-        digest = header.pop("sha256")
-        expected_kind, payload_bytes = header["kind"], header["payload_bytes"]
-    except (ValueError, KeyError, TypeError, AttributeError):
-        raise CheckpointError(f"{source}: the checkpoint's header is damaged") from None
+    data, end, header = _read_header(source)
+    digest = header.pop("sha256")
+    expected_kind, payload_bytes = header["kind"], header["payload_bytes"]
     payload = data[end + 1 :]
     if len(payload) != payload_bytes:
         raise CheckpointError(f"{source}: truncated or padded ({len(payload)} payload bytes, expected {payload_bytes})")
