@@ -62,8 +62,6 @@ def test_every_id_builds_and_steps_on_every_face_without_the_extra():
 def test_baselines_without_the_extra_names_the_extra():
     """The console script (baselines.cli) and `import baselines` say which extra to install."""
     result = run_python(HIDE_EXTRA + "import baselines.cli", check=False)
-    if "commgrid[baselines]" not in result.stderr:
-        pytest.xfail("baselines/__init__.py (the trainer's) does not yet raise an ImportError naming the extra")
     assert result.returncode != 0
     assert re.search(r"ImportError: .*commgrid\[baselines\]", result.stderr)
 
@@ -128,8 +126,10 @@ def test_library_code_uses_no_global_random_generator():
         r"|torch\.(rand|randn|randint|randperm|multinomial|normal|bernoulli)\((?!.*generator=)",
         re.M,
     )
+    # the one module allowed to touch them: it swaps RCL's private states in around SB3's calls and back out
+    shield = ROOT / "baselines" / "rcl" / "randomness.py"
     offenders = [f"{path.relative_to(ROOT)}: {match.group(0)}"
                  for package in ("commgrid", "wrappers", "baselines")
-                 for path in sorted((ROOT / package).rglob("*.py"))
+                 for path in sorted((ROOT / package).rglob("*.py")) if path != shield
                  for match in global_calls.finditer(path.read_text())]
     assert offenders == []

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import pathlib
 import pickle
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import torch as th
+from conftest import assert_frequency
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.monitor import Monitor
@@ -223,8 +227,7 @@ def test_symbol_counters_match_the_bit_flip_rates():
     assert env.symbols_delivered == n
     bit_error = 0.5 * 0.1 + 0.5 * 0.05  # uniform random bits through BitFlip(0.1, 0.05)
     expected = 1 - (1 - bit_error) ** 4
-    fraction = env.symbols_corrupted / n
-    assert abs(fraction - expected) < 5 * np.sqrt(expected * (1 - expected) / n)
+    assert_frequency(env.symbols_corrupted, n, expected)
     clean = make_env(num_envs=4)
     clean.reset()
     clean.step(random_actions(clean, rng))
@@ -373,3 +376,49 @@ def test_supersuit_fix_is_seedable_and_deterministic():
     assert len(first.ep_info_buffer) > 0
     for a, b in zip(first.policy.parameters(), second.policy.parameters(), strict=True):
         assert th.equal(a, b)
+
+
+def test_seeds_and_sizes_are_checked_by_type_and_value():
+    env = make_env(num_envs=2)
+    for bad in (1.5, "3", True):
+        with pytest.raises(TypeError, match="seed"):
+            env.seed(bad)
+    with pytest.raises(ValueError, match="seed"):
+        env.seed(-1)
+    assert env.seed(np.int64(5))[:2] == [5, 6]
+    with pytest.raises(TypeError, match="symbol_bits"):
+        CommVecEnv(commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2), symbol_bits=2.0)
+    venv = _supersuit_fixed()
+    with pytest.raises(TypeError, match="seed"):
+        venv.seed(1.5)
+
+
+def test_rcl_and_the_adapter_load_no_supersuit():
+    code = "import sys, baselines.rcl, baselines.sb3_vecenv; print(any(m.startswith('supersuit') for m in sys.modules))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                            cwd=pathlib.Path(__file__).resolve().parents[1])
+    assert result.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("layout", ["hwc", "flat"])
+def test_other_observation_layouts_are_refused_by_name(layout):
+    venv = commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, size=3, observation_layout=layout)
+    with pytest.raises(ValueError, match=f"observation_layout='chw'.*got observation_layout='{layout}'"):
+        CommVecEnv(venv)
+    assert CommVecEnv(commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, size=3, observation_layout="chw"))
+
+
+def test_shared_state_planes_stay_last_from_every_vantage():
+    venv = commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, size=5, message_bits=4)
+    plain_state = venv.state
+    shared = np.random.default_rng(0).integers(0, 2, (2, 1, 5, 5)).astype(np.float32)  # e.g. an obstacle map
+    venv.state_space = spaces.Box(0, 1, (5, 5, 5), np.float32)
+    venv.state = lambda: np.concatenate([plain_state(), shared], axis=1)
+    env = CommVecEnv(venv)
+    obs = env.reset()
+    assert obs["state"].shape == (4, 5, 5, 5)
+    state = venv.state()
+    for world in range(2):
+        for agent, order in enumerate(vantage_plane_index(2, shared_planes=1)):
+            np.testing.assert_array_equal(obs["state"][world * 2 + agent], state[world, order])
+            np.testing.assert_array_equal(obs["state"][world * 2 + agent, -1], shared[world, 0])
