@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import pettingzoo
 import pytest
+from conftest import binomial_tolerance
 from gymnasium import spaces
 
 import commgrid
@@ -131,8 +132,9 @@ def test_the_check_sees_noise():
     transitions = run_policy(env, random_policy(env), steps=200)
     with pytest.raises(AssertionError):
         assert_messages_travel(transitions, SMALL["message_bits"])
-    # BitFlip(0.1, 0.05) on fair bits flips 7.5%; 3200 bits: standard error 0.47%, so ±2.5% is over 5 of them
-    assert flipped_fraction(transitions, SMALL["message_bits"]) == pytest.approx(0.075, abs=0.025)
+    # BitFlip(0.1, 0.05) on fair bits flips 7.5% of them: 200 steps, 2 receivers, 8 bits
+    fraction = flipped_fraction(transitions, SMALL["message_bits"])
+    assert fraction == pytest.approx(0.075, abs=binomial_tolerance(0.075, 200 * 2 * 8))
 
 
 def test_the_check_reads_flat_spaces():
