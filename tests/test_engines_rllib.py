@@ -10,6 +10,7 @@ import pettingzoo
 import pytest
 
 pytest.importorskip("ray.rllib")
+from conftest import binomial_tolerance
 from test_engines_common import assert_messages_travel, flipped_fraction, load_example, run_policy
 
 pytestmark = pytest.mark.slow
@@ -39,5 +40,6 @@ def test_trained_module_sends_bits_that_arrive(trained):
     act = example.pettingzoo_policy(result.module, noise_free)
     assert assert_messages_travel(run_policy(noise_free, act, steps=50), args.message_bits) == 50 * 2 * 8
     noisy = pettingzoo.make("parallel", args.env_id, **kwargs)
-    # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 1600 bits, standard error < 0.75%
-    assert 0.05 - 0.03 < flipped_fraction(run_policy(noisy, act, steps=100), args.message_bits) < 0.10 + 0.03
+    # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 100 steps, 2 receivers, 8 bits
+    tolerance = binomial_tolerance(0.1, 100 * 2 * 8)
+    assert 0.05 - tolerance < flipped_fraction(run_policy(noisy, act, steps=100), args.message_bits) < 0.10 + tolerance

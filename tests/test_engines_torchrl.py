@@ -7,6 +7,7 @@ import math
 import pytest
 
 pytest.importorskip("torchrl")
+from conftest import binomial_tolerance
 from test_engines_common import (
     assert_messages_travel,
     flipped_fraction,
@@ -42,5 +43,6 @@ def test_trained_actor_sends_bits_that_arrive(trained):
     noise_free = example.make_pettingzoo_env(args.env_id, {**kwargs, "noise": None})
     assert assert_messages_travel(run_policy(noise_free, act, steps=50), args.message_bits) == 50 * 2 * 8
     noisy = example.make_pettingzoo_env(args.env_id, kwargs)
-    # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 1600 bits, standard error < 0.75%
-    assert 0.05 - 0.03 < flipped_fraction(run_policy(noisy, act, steps=100), args.message_bits) < 0.10 + 0.03
+    # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 100 steps, 2 receivers, 8 bits
+    tolerance = binomial_tolerance(0.1, 100 * 2 * 8)
+    assert 0.05 - tolerance < flipped_fraction(run_policy(noisy, act, steps=100), args.message_bits) < 0.10 + tolerance
