@@ -42,3 +42,9 @@ def test_trained_agent_sends_bits_that_arrive(trained):
     # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 100 steps, 2 receivers, 8 bits
     tolerance = binomial_tolerance(0.1, 100 * 2 * 8)
     assert 0.05 - tolerance < flipped_fraction(run_policy(noisy, act, steps=100), args.message_bits) < 0.10 + tolerance
+
+
+def test_every_argument_is_a_flag():
+    example = load_example("agilerl_ippo")
+    args = example.parse_args(["--size", "4", "--env-id", "commgrid/CoordinatedSearchNoisyComm-v0", "--seed", "3"])
+    assert args == example.Args(size=4, env_id="commgrid/CoordinatedSearchNoisyComm-v0", seed=3)
