@@ -1,6 +1,7 @@
 """Benchmark: env-steps per second of every face of the tasks, and the ratios of issue 16 measured side by side.
 
-An env-step is one step of one world (all K agents act once). Actions and messages are sampled before the timed loop;
+An env-step is one step of one world (all K agents act once); rates are per CPU-second of this process (the
+machine may be shared). Actions and messages are sampled before the timed loop;
 the PettingZoo faces are driven through their full API (dicts in, five dicts out, reset when the episode ends).
 
 The ratios (K = 4 vs K = 2, 40×40 vs 10×10, noisy vs plain, N = 16384 vs 1024) are measured in one process with the
@@ -22,6 +23,11 @@ import numpy as np
 
 import commgrid
 from wrappers import BitFlip, CommChannel, NoisyChannel, VectorCommChannel
+
+
+def clock() -> float:
+    """CPU seconds of this process: on a machine shared with other work, wall time would count their turns too."""
+    return time.process_time()
 
 
 @dataclass
@@ -81,12 +87,12 @@ def parallel_rate(env, steps: int, message_bits: int | None) -> float:
 def timed_rollout(env, actions: list[dict]) -> float:
     """env-steps/s of ``env`` (reset with seed 0, and again whenever no agent is left) over ``actions``."""
     env.reset(seed=0)
-    start = time.perf_counter()
+    start = clock()
     for action in actions:
         env.step(action)
         if not env.agents:
             env.reset()
-    return len(actions) / (time.perf_counter() - start)
+    return len(actions) / (clock() - start)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -98,13 +104,13 @@ def batched_rate(venv, steps: int, message_bits: int | None) -> float:
     moves = rng.integers(0, 5, (8, n, k))
     bits = None if message_bits is None else rng.random((8, n, k, message_bits)) < 0.5
     venv.reset(seed=0)
-    start = time.perf_counter()
+    start = clock()
     for t in range(steps):
         if bits is None:
             venv.step(moves[t % 8])
         else:
             venv.step(moves[t % 8], bits[t % 8])
-    return steps * n / (time.perf_counter() - start)
+    return steps * n / (clock() - start)
 
 
 def faces(task: type, noise: BitFlip, args: Args) -> list[tuple[str, Callable[[], float]]]:
@@ -203,10 +209,10 @@ def vmas_rate(scenario: str, num_envs: int, steps: int) -> float:
     env = vmas.make_env(scenario, num_envs=num_envs, device="cpu", continuous_actions=False, seed=0)
     env.reset()
     actions = [[torch.randint(0, int(space.n), (num_envs,)) for space in env.action_space] for _ in range(8)]
-    start = time.perf_counter()
+    start = clock()
     for t in range(steps):
         env.step(actions[t % 8])
-    return steps * num_envs / (time.perf_counter() - start)
+    return steps * num_envs / (clock() - start)
 
 
 def main(args: Args) -> None:

@@ -381,3 +381,67 @@ def test_drawn_ahead_refuses_bad_arguments():
     with pytest.raises(ValueError, match="got 0"):
         DrawnAhead(BitFlip(0.1), block_bits=0)
     assert repr(DrawnAhead(BitFlip(0.1), 64)) == "DrawnAhead(BitFlip(p01=0.1, p10=0.1), block_bits=64)"
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the sparse sampler: only the flipped positions are drawn
+# ---------------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("p", [0.01, 0.1, 0.25])
+def test_poisson_points_hit_every_entry_independently_with_p(p):
+    from wrappers.noise import poisson_hits
+
+    mask = np.zeros((400, 1000), dtype=bool)
+    rng = np.random.default_rng(11)
+    for row in mask:
+        poisson_hits(row, p, rng)
+    assert_rate(np.count_nonzero(mask), mask.size, p)
+    assert_rate(np.count_nonzero(mask[:, 17]), mask.shape[0], p)  # one entry across draws
+    assert_uncorrelated(mask[:, :-1], mask[:, 1:])  # neighbours
+    assert_uncorrelated(mask[:-1], mask[1:])  # consecutive draws
+
+
+def test_uniform_below_is_uniform_including_the_redrawn_values():
+    from wrappers.noise import uniform_below
+
+    rng = np.random.default_rng(12)
+    small = uniform_below(10, 100_000, rng)
+    counts = np.bincount(small.astype(np.int64), minlength=10)
+    chi2 = ((counts - 10_000) ** 2 / 10_000).sum()
+    assert small.max() < 10 and abs(chi2 - 9) < 5 * np.sqrt(18)
+    # a bound of 3 * 2**30 rejects a quarter of the raw draws: the thirds of the range stay equally likely
+    large = uniform_below(3 << 30, 90_000, rng)
+    thirds = np.bincount((large >> np.uint64(30)).astype(np.int64), minlength=3)
+    assert large.max() < 3 << 30 and thirds.size == 3
+    for count in thirds:
+        assert_rate(count, 90_000, 1 / 3)
+
+
+@pytest.mark.parametrize(
+    "noise",
+    [BitFlip(0.1, 0.05), BitFlip(0.05, 0.1), BitFlip(0.02), BitFlip(0.3, 0.2), BitFlip(0.0, 0.2), MessageDrop(0.2),
+     MessageDrop(0.1) | BitFlip(0.02, 0.01)],
+    ids=repr,
+)
+def test_received_once_equals_the_flip_masks_delivery(noise):
+    from wrappers.noise import received_bits
+
+    bits = random_bits((300, 3, 2, 40), seed=4)
+    fast_rng, masks_rng = np.random.default_rng(5), np.random.default_rng(5)
+    for _ in range(3):
+        if_zero, if_one = noise.flip_masks((1, *bits.shape), masks_rng)
+        expected = received_bits(bits, if_zero[0], (if_zero == if_one)[0])
+        np.testing.assert_array_equal(noise.received_once(bits, fast_rng), expected)
+    assert fast_rng.random() == masks_rng.random()  # the same draws were made
+
+
+@pytest.mark.parametrize("p01, p10", [(0.1, 0.05), (0.02, 0.01), (0.25, 0.25)])
+def test_large_calls_through_drawn_ahead_keep_the_rates(p01, p10):
+    noise = DrawnAhead(BitFlip(p01, p10))
+    bits = random_bits((1024, 2, 1, 40), seed=6)
+    rng = np.random.default_rng(7)
+    flipped = np.stack([noise(bits, rng) != bits for _ in range(20)])
+    assert noise.calls_left == 0
+    assert_rate(np.count_nonzero(flipped & ~bits), 20 * np.count_nonzero(~bits), p01)
+    assert_rate(np.count_nonzero(flipped & bits), 20 * np.count_nonzero(bits), p10)
+    for kind in (bits, ~bits):  # within one kind of sent bit (their rates differ), calls are independent
+        assert_uncorrelated(flipped[:-1][:, kind], flipped[1:][:, kind])

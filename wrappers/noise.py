@@ -70,6 +70,67 @@ def uniform_draws(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarra
     return (draws if size % 4 == 0 else draws[:size]).reshape(shape)
 
 
+def uniform_below(bound: int, size: int, rng: np.random.Generator) -> np.ndarray:
+    """``size`` independent uniform integers in ``[0, bound)`` (``bound`` < 2³²), exactly, from raw 32-bit draws.
+
+    Lemire's multiply-shift: ``(u * bound) >> 32`` of a uniform 32-bit ``u``, redrawing the rare ``u`` whose low
+    product falls below ``2**32 mod bound`` (which would make some results more likely than others).
+
+    Example:
+        >>> draws = uniform_below(10, 1000, np.random.default_rng(0))
+        >>> int(draws.min()), int(draws.max())
+        (0, 9)
+    """
+    product = uniform_below_raw(size, rng) * np.uint64(bound)
+    threshold = (1 << 32) % bound
+    if threshold:
+        biased = np.flatnonzero((product & np.uint64(0xFFFFFFFF)) < np.uint64(threshold))
+        while biased.size:
+            product[biased] = uniform_below_raw(biased.size, rng) * np.uint64(bound)
+            biased = biased[(product[biased] & np.uint64(0xFFFFFFFF)) < np.uint64(threshold)]
+    return product >> np.uint64(32)
+
+
+def uniform_below_raw(size: int, rng: np.random.Generator) -> np.ndarray:
+    """``size`` uniform 32-bit integers as uint64 (the raw material of :func:`uniform_below`)."""
+    return rng.bit_generator.random_raw(-(-size // 2)).view(np.uint32)[:size].astype(np.uint64)
+
+
+SPARSE_LIMIT = 0.25
+"""Flip probabilities up to this are drawn as the positions that flip (:func:`poisson_hits`), larger ones densely."""
+
+
+def poisson_points(size: int, p: float, rng: np.random.Generator) -> np.ndarray:
+    """The positions hit by a Poisson number of uniform points over ``size`` entries, such that each entry is hit
+    (once or more) independently with probability exactly ``p`` in [0, 1).
+
+    The number of points has mean ``-size · log(1 - p)``; an entry is missed by every point with probability
+    ``exp(log(1 - p)) = 1 - p``, independently of every other entry (Poisson splitting). Positions may repeat. At
+    ``p = 0.1`` that is about 0.105 draws per entry instead of one per entry.
+
+    Example:
+        >>> hits = poisson_points(100_000, 0.1, np.random.default_rng(0))
+        >>> round(np.unique(hits).size / 100_000, 2)
+        0.1
+    """
+    if p == 0.0:
+        return np.zeros(0, dtype=np.uint64)
+    return uniform_below(size, int(rng.poisson(-size * np.log1p(-p))), rng)
+
+
+def poisson_hits(mask: np.ndarray, p: float, rng: np.random.Generator) -> None:
+    """Set each entry of the flat bool ``mask`` to True independently with probability ``p``, drawing only the hits
+    (:func:`poisson_points`); entries already True stay True.
+
+    Example:
+        >>> mask = np.zeros(100_000, dtype=bool)
+        >>> poisson_hits(mask, 0.1, np.random.default_rng(0))
+        >>> round(float(mask.mean()), 2)
+        0.1
+    """
+    mask[poisson_points(mask.size, p, rng)] = True
+
+
 def _check_bits(bits: np.ndarray) -> None:
     if not isinstance(bits, np.ndarray) or bits.dtype != np.bool_:
         raise TypeError(f"bits must be a bool numpy array, got {type(bits).__name__} {getattr(bits, 'dtype', '')}")
@@ -155,6 +216,19 @@ class ChannelNoise:
         """
         raise NotImplementedError(f"{self!r} is not memoryless: it corrupts through _corrupt, not flip masks")
 
+    def received_once(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """What a memoryless model delivers for ``bits`` with the masks of ``flip_masks((1, *bits.shape), rng)``.
+
+        The same draws in the same order, so the same bits arrive; a model may override it with a cheaper way to the
+        same result (:class:`BitFlip` writes only the flipped positions). ``bits`` are not checked.
+
+        Example:
+            >>> BitFlip(1.0).received_once(np.array([True, False]), np.random.default_rng(0)).tolist()
+            [False, True]
+        """
+        if_zero, if_one = self.flip_masks((1, *bits.shape), rng)
+        return received_bits(bits, if_zero[0], (if_zero == if_one)[0])
+
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
         raise NotImplementedError
 
@@ -201,6 +275,11 @@ class BitFlip(ChannelNoise):
         self.p01 = probability("p01", p01)
         self.p10 = self.p01 if p10 is None else probability("p10", p10)
         self._if_zero, self._if_one = DrawThreshold(self.p01), DrawThreshold(self.p10)
+        low, high = sorted((self.p01, self.p10))
+        self._sparse = high <= SPARSE_LIMIT
+        self._rarer = low
+        self._extra = 0.0 if low == 1.0 else 1.0 - (1.0 - high) / (1.0 - low)  # either process hits with p = high
+        self._commoner_kind = self.p10 > self.p01  # the sent bit value that flips with the larger probability
 
     @property
     def symmetric(self) -> bool:
@@ -208,10 +287,39 @@ class BitFlip(ChannelNoise):
         return self.p01 == self.p10
 
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """One 16-bit draw per bit gives both masks (:class:`DrawThreshold`); see :meth:`ChannelNoise.flip_masks`."""
-        draws = uniform_draws(shape, rng)
-        if_zero = self._if_zero.events(draws, rng)
-        return if_zero, if_zero if self.symmetric else self._if_one.events(draws, rng)
+        """Draw both masks; see :meth:`ChannelNoise.flip_masks`.
+
+        Up to :data:`SPARSE_LIMIT` only the flipped positions are drawn (:func:`poisson_points`): the rarer mask
+        first, then the other one as it plus the hits of an independent process at the rate that makes up the
+        difference, ``1 - (1 - high) / (1 - low)``, so each mask has its exact probability. Above, one 16-bit draw per
+        bit gives both (:class:`DrawThreshold`).
+        """
+        if not self._sparse:
+            draws = uniform_draws(shape, rng)
+            if_zero = self._if_zero.events(draws, rng)
+            return if_zero, if_zero if self.symmetric else self._if_one.events(draws, rng)
+        rarer = np.zeros(shape, dtype=bool)
+        rarer.reshape(-1)[poisson_points(rarer.size, self._rarer, rng)] = True
+        if self.symmetric:
+            return rarer, rarer
+        commoner = rarer.copy()
+        commoner.reshape(-1)[poisson_points(rarer.size, self._extra, rng)] = True
+        return (commoner, rarer) if self.p01 > self.p10 else (rarer, commoner)
+
+    def received_once(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """:meth:`ChannelNoise.received_once`; in the sparse regime it writes only the flipped positions."""
+        if not self._sparse:
+            return super().received_once(bits, rng)
+        sent = bits.reshape(-1)
+        received = bits.copy()
+        flat = received.reshape(-1)
+        rarer = poisson_points(sent.size, self._rarer, rng)  # flips either kind of bit
+        if not self.symmetric:
+            extra = poisson_points(sent.size, self._extra, rng)  # flips only the kind with the larger probability
+            extra_bits = sent[extra]
+            flat[extra] = extra_bits ^ (extra_bits == self._commoner_kind)
+        flat[rarer] = ~sent[rarer]
+        return received
 
     def __repr__(self) -> str:
         return f"BitFlip(p01={self.p01!r}, p10={self.p10!r})"
@@ -555,6 +663,9 @@ class DrawnAhead(ChannelNoise):
             or bits.dtype != np.bool_
         ):
             _check_bits(bits)
+            if bits.size * 2 > self.block_bits:  # a block of one call: the model delivers it with the same draws
+                self._shape, self._rng, self._calls, self._next = bits.shape, rng, 0, 0
+                return self.model.received_once(bits, rng)
             index = self._draw_block(bits.shape, rng)
         self._next = index + 1
         return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this per-step path
@@ -589,7 +700,9 @@ __all__ = [
     "DrawnAhead",
     "GilbertElliott",
     "MessageDrop",
+    "poisson_hits",
     "received_bits",
+    "uniform_below",
     "uniform_draws",
 ]
 
