@@ -653,15 +653,16 @@ class GridWorld(ABC):
 
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array, and the tables are shared and
-        # large: drop them, rebuild on load
+        # large: drop them, rebuild on load (step_one's lists and memoryviews too: they are rebuilt when next used)
         views = _REBUILT_ON_LOAD if self._pos_t is None else (*_REBUILT_ON_LOAD, "pos")
-        return {key: value for key, value in self.__dict__.items() if key not in views}
+        state = {key: value for key, value in self.__dict__.items() if key not in views}
+        state["_scalar"] = None
+        return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._make_views()
-        if self._scalar is not None:
-            self._scalar.tables = _scalar_tables(self.size, self.rewards)
+        self._after_single_world_steps()  # what the batched step keeps, in case step_one ran last
 
     @property
     @abstractmethod
@@ -830,13 +831,13 @@ class GridWorld(ABC):
         agent_rewards = [table[base[p] + a + a + (p != q) + offset]
                          for p, q, a, offset in zip(prev, pos, actions, world.offsets)]
         world.steps = steps = world.steps + 1
-        self.steps[0] = steps
+        world.steps_view[0] = steps
         terminated = pos == world.goal
         truncated = steps >= self.max_cycles and not terminated
-        world_pos = self.pos
+        pos_view = world.pos_view
         for i, (p, q) in enumerate(zip(prev, pos)):
             if p != q:
-                world_pos[0, i] = q
+                pos_view[i] = q
         self._write_step_obs_one(prev, pos, world)
         return agent_rewards, team_reward(agent_rewards), terminated, truncated
 
@@ -845,6 +846,16 @@ class GridWorld(ABC):
             raise ValueError(f"step_one steps a world set of one world, this one has {self.num_worlds}")
         world = _SingleWorld()
         world.tables = _scalar_tables(self.size, self.rewards)
+        # memoryviews of the arrays: item writes through them cost a fraction of numpy's scalar assignment
+        if self._pos_t is None:
+            self.pos = np.ascontiguousarray(self.pos)  # the joint table's step leaves a strided view
+            world.pos_view = memoryview(self.pos.reshape(-1))
+        else:
+            world.pos_view = memoryview(self._pos_t.reshape(-1))
+        self.steps = np.ascontiguousarray(self.steps)
+        world.steps_view = memoryview(self.steps)
+        world.obs_view = memoryview(self._obs_flat)
+        world.one, world.zero = self.obs_dtype.type(1).item(), self.obs_dtype.type(0).item()
         world.pos = self.pos[0].tolist()
         world.goal = self.goal[0].tolist()
         world.offsets = self._goal_offset_t[:, 0].tolist()

@@ -150,9 +150,9 @@ def run_one(world: GridWorld, steps: int, seed: int, use_step_one) -> list[tuple
 
 @pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
 @pytest.mark.parametrize(("size", "num_agents"), [(10, 2), (3, 3), (6, 4), (5, 8), (40, 2)])
-@pytest.mark.parametrize("shared_reward", [True, False])
-def test_single_world_path_steps_exactly_as_the_batched_one(world_class, size, num_agents, shared_reward):
-    kwargs = dict(size=size, num_agents=num_agents, max_cycles=20, shared_reward=shared_reward)
+@pytest.mark.parametrize(("shared_reward", "obs_dtype"), [(True, "float32"), (False, "uint8"), (True, "bool")])
+def test_single_world_path_steps_exactly_as_the_batched_one(world_class, size, num_agents, shared_reward, obs_dtype):
+    kwargs = dict(size=size, num_agents=num_agents, max_cycles=20, shared_reward=shared_reward, obs_dtype=obs_dtype)
     batched = run_one(world_class(1, **kwargs), 300, seed=3, use_step_one=lambda t: False)
     scalar = run_one(world_class(1, **kwargs), 300, seed=3, use_step_one=lambda t: True)
     mixed = run_one(world_class(1, **kwargs), 300, seed=3, use_step_one=lambda t: (t // 7) % 2 == 0)
@@ -275,3 +275,20 @@ def test_observations_of_some_worlds_equal_the_live_planes(world_class):
                 for i in range(3):
                     assert state[m, 2 * i].reshape(-1).nonzero()[0].tolist() == [world.pos[w, i]]
                     assert state[m, 2 * i + 1].reshape(-1).nonzero()[0].tolist() == [world.goal[w, i]]
+
+
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+@pytest.mark.parametrize("size", [10, 20])  # with and without the joint table
+def test_a_world_pickled_between_single_world_steps_continues_identically(world_class, size):
+    world = world_class(1, size=size)
+    rng = np.random.default_rng(0)
+    world.reset(rng)
+    for _ in range(5):
+        world.step_one(rng.integers(0, 5, 2).tolist())
+    copy = pickle.loads(pickle.dumps(world))
+    for _ in range(20):
+        actions = rng.integers(0, 5, (1, 2))
+        np.testing.assert_array_equal(world.step(actions).rewards, copy.step(actions).rewards)
+        assert world.step_one(actions[0].tolist()) == copy.step_one(actions[0].tolist())
+        np.testing.assert_array_equal(world.obs, copy.obs)
+        np.testing.assert_array_equal(world.pos, copy.pos)

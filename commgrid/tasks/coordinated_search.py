@@ -105,17 +105,17 @@ class CoordinatedSearchWorld(GridWorld):
         world.goal_index = self._goal_obs_index[0].tolist()
         world.goal_base = self._goal_base[0].tolist()
         world.padded = self._padded.tolist()
-        world.visible = self.visible_offsets.tolist()
+        world.visible = self._visible_values.tolist()
         world.agents = range(k)
 
     def _write_step_obs_one(self, prev: list[int], pos: list[int], world) -> None:
-        obs = self._obs_flat
+        obs, one, zero = world.obs_view, world.one, world.zero
         padded, visible = world.padded, world.visible
         for agent, before, after in zip(world.agents, prev, pos):
             if before != after:
                 for base in world.pos_bases[agent]:
-                    obs[base + before] = 0
-                    obs[base + after] = 1
+                    obs[base + before] = zero
+                    obs[base + after] = one
                 observer = padded[after]
                 for index, goal in zip(world.goal_index[agent], world.goal_base[agent]):
                     obs[index] = visible[goal - observer]

@@ -50,11 +50,11 @@ class HiddenGoalWorld(GridWorld):
         world.own_base = self._own_plane_base[0].tolist()
 
     def _write_step_obs_one(self, prev: list[int], pos: list[int], world) -> None:
-        obs = self._obs_flat
+        obs, one, zero = world.obs_view, world.one, world.zero
         for base, before, after in zip(world.own_base, prev, pos):
             if before != after:
-                obs[base + before] = 0
-                obs[base + after] = 1
+                obs[base + before] = zero
+                obs[base + after] = one
 
     def _after_single_world_steps(self) -> None:
         super()._after_single_world_steps()
