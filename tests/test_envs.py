@@ -412,3 +412,75 @@ def test_pickled_and_copied_envs_continue_identically(task):
             got = clone.step(actions)
             for mine, theirs in zip(expected[:2], got[:2]):
                 assert all(np.array_equal(mine[agent], theirs[agent]) for agent in mine)
+
+
+@pytest.mark.parametrize(
+    ("action", "error", "match"),
+    [
+        ([1.7, 3.99], TypeError, r"float64 in \[1\.7, 3\.99\]"),
+        (np.array([1.0, 2.0]), TypeError, "float64"),
+        (["1", "2"], TypeError, r"\['1', '2'\]"),
+        ("12", TypeError, "'12'"),
+        ([True, False], TypeError, r"bool in \[True, False\]"),
+        (np.array([1, None], dtype=object), TypeError, r"action\[1\] must be an int, got None"),
+        (np.array([1, True], dtype=object), TypeError, r"action\[1\] must be an int, got True"),
+        ([1, 5], ValueError, r"action\[1\] must be in \[0, 5\), got 5"),
+        ([-1, 0], ValueError, r"action\[0\] must be in \[0, 5\), got -1"),
+        ([1], ValueError, r"shape \(2,\)"),
+        ([[1, 2]], ValueError, r"shape \(2,\)"),
+    ],
+)
+def test_joint_view_refuses_bad_actions_and_leaves_the_episode_unchanged(action, error, match):
+    env = commgrid.JointEnv(HiddenGoal(size=5))
+    reference = commgrid.JointEnv(HiddenGoal(size=5))
+    env.reset(seed=3)
+    reference.reset(seed=3)
+    with pytest.raises(error, match=match):
+        env.step(action)
+    for good in ([1, 2], np.array([3, 0], dtype=np.uint8), (np.int64(4), np.array(1)), np.array([2, 2], dtype=object)):
+        mine, theirs = env.step(good), reference.step([int(a) for a in good])
+        assert mine[1:4] == theirs[1:4]
+        assert all(np.array_equal(mine[0][agent], theirs[0][agent]) for agent in mine[0])
+
+
+@pytest.mark.parametrize(
+    ("seed", "error"), [(1.5, TypeError), ("3", TypeError), (True, TypeError), (np.array(3), TypeError),
+                        (-1, ValueError), (2**70, ValueError)],
+)
+def test_every_face_refuses_a_bad_seed_before_changing_anything(seed, error):
+    parallel, joint, vector = HiddenGoal(size=5), commgrid.JointEnv(HiddenGoal(size=5)), GridVectorEnv(HiddenGoal, 3)
+    for env in (parallel, joint, vector):
+        env.reset(seed=0)
+    before = [parallel.state(), joint.parallel_env.state(), vector.state()]
+    rng_states = [parallel._rng.bit_generator.state, joint.parallel_env._rng.bit_generator.state,
+                  vector._rng.bit_generator.state]
+    for env in (parallel, joint, vector):
+        with pytest.raises(error, match="seed"):
+            env.reset(seed=seed)
+    after = [parallel.state(), joint.parallel_env.state(), vector.state()]
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    assert rng_states == [parallel._rng.bit_generator.state, joint.parallel_env._rng.bit_generator.state,
+                          vector._rng.bit_generator.state]
+    assert parallel.reset(seed=np.uint64(2**64 - 1))[0] and vector.reset(seed=np.int32(7))[0].shape[0] == 3
+
+
+@pytest.mark.parametrize("task", [HiddenGoal, CoordinatedSearch])
+@pytest.mark.parametrize("obs_dtype", ["uint8", "bool"])
+def test_observation_dtype_on_both_faces(task, obs_dtype):
+    env, venv = task(size=5, obs_dtype=obs_dtype), GridVectorEnv(task, 2, size=5, obs_dtype=obs_dtype)
+    obs, _ = env.reset(seed=0)
+    vobs, _ = venv.reset(seed=0)
+    assert env.observation_space("agent_0").dtype == np.dtype(obs_dtype) == venv.single_observation_space.dtype
+    assert obs["agent_0"].dtype == np.dtype(obs_dtype) and vobs.dtype == np.dtype(obs_dtype)
+    assert env.state().dtype == np.dtype(obs_dtype) and env.state_space.dtype == np.dtype(obs_dtype)
+    assert all(env.observation_space(agent).contains(obs[agent]) for agent in obs)
+    float_env = task(size=5)
+    float_obs, _ = float_env.reset(seed=0)
+    for _ in range(50):
+        assert all(np.array_equal(obs[a].astype(np.float32), float_obs[a]) for a in obs)
+        actions = {agent: 2 for agent in env.agents}
+        obs, *_ = env.step(actions)
+        float_obs, *_ = float_env.step(actions)
+        if not env.agents:
+            obs, _ = env.reset()
+            float_obs, _ = float_env.reset()
