@@ -522,7 +522,7 @@ def team_reward(agent_rewards: list[float]) -> float:
 
     Example:
         >>> team_reward([-0.30000001192092896, -0.4000000059604645])
-        -0.699999988079071
+        -0.7000000476837158
     """
     return float(np.float32(sum(agent_rewards)))
 
