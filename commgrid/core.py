@@ -53,10 +53,12 @@ __all__ = [
     "padded_cells",
     "read_only",
     "relative_rewards",
+    "resolve_in_turn",
     "sender_index",
     "sequential_moves",
     "step_rewards",
     "team_reward",
+    "unmoved_codes",
     "validate_layout",
 ]
 
@@ -167,7 +169,17 @@ def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) ->
         >>> sequential_moves(move_table(3).reshape(-1), np.array([[0], [1]]), np.array([[2], [2]])).tolist()
         [[0], [2]]
     """
-    targets = moves.take(pos * NUM_ACTIONS + actions)
+    return resolve_in_turn(moves.take(pos * NUM_ACTIONS + actions), pos)
+
+
+def resolve_in_turn(targets: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """The loop of :func:`sequential_moves`: each agent in turn goes to its (K, W) target cell unless an agent
+    stands there (itself included, which is staying or a move off the grid).
+
+    Example:
+        >>> resolve_in_turn(np.array([[1], [2]]), np.array([[0], [1]])).tolist()  # 0 waits for 1, which leaves after
+        [[0], [2]]
+    """
     moved = np.array(pos, dtype=np.int64, order="C")
     for i in range(moved.shape[0]):
         target = targets[i]
@@ -187,6 +199,18 @@ def padded_cells(size: int) -> np.ndarray:
     """
     cells = np.arange(size * size)
     return _shared(("padded", size), lambda: _frozen(cells // size * (size - 1) + cells))
+
+
+def unmoved_codes(size: int) -> np.ndarray:
+    """The shared read-only table of :func:`move_codes` of every (cell, action) with ``moved`` False, indexed by
+    ``cell * 5 + action`` (a move that changed cell adds 1).
+
+    Example:
+        >>> int(unmoved_codes(3)[4 * 5 + 2]) + 1 == int(move_codes(3, np.array(4), np.array(2), np.array(True)))
+        True
+    """
+    cells, actions = np.arange(size * size)[:, None], np.arange(NUM_ACTIONS)
+    return _shared(("unmoved", size), lambda: _frozen(move_codes(size, cells, actions, False).reshape(-1)))
 
 
 def move_codes(size: int, pos: np.ndarray, actions: np.ndarray, moved: np.ndarray) -> np.ndarray:
@@ -539,7 +563,7 @@ def check_obs_dtype(obs_dtype: Any) -> np.dtype:
     return np.dtype(check_choice("obs_dtype", obs_dtype, OBS_DTYPES))
 
 
-_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base")
+_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base", "_unmoved_codes")
 
 
 class _SingleWorld:
@@ -650,6 +674,7 @@ class GridWorld(ABC):
         self.move_table = move_table(self.size)
         self._move_flat = self.move_table.reshape(-1)
         self._code_base = padded_cells(self.size) * _CODES_PER_CELL  # the move code of staying, unmoved
+        self._unmoved_codes = unmoved_codes(self.size)
 
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array, and the tables are shared and
@@ -791,9 +816,10 @@ class GridWorld(ABC):
         else:
             prev_t = self._pos_t
             prev_pos = prev_t.T
-            self._pos_t = pos_t = sequential_moves(self._move_flat, prev_t, actions_t)
+            index_t = prev_t * NUM_ACTIONS + actions_t  # (cell, action), the row of both tables
+            self._pos_t = pos_t = resolve_in_turn(self._move_flat.take(index_t), prev_t)
             self.pos = pos_t.T
-            codes_t = self._code_base.take(prev_t) + (actions_t + actions_t) + (pos_t != prev_t)
+            codes_t = self._unmoved_codes.take(index_t) + (pos_t != prev_t)
             terminated = (pos_t == self._goal_t).all(axis=0)
         rewards_t = self._reward_table.take(codes_t + self._goal_offset_t)
         self.steps = steps = self.steps + self._one
