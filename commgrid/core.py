@@ -807,7 +807,10 @@ class GridWorld(ABC):
         actions_t = actions.T
         if joint is not None:
             prev_pos = self.pos
-            outcome = joint.outcome.take(actions.dot(joint.action_weights) + self._row, axis=0)
+            joint_action = actions_t[0]
+            for agent_actions in actions_t[1:]:  # base-5 digits, agent 0 first (integer dot products are slow)
+                joint_action = joint_action * NUM_ACTIONS + agent_actions
+            outcome = joint.outcome.take(joint_action + self._row, axis=0)
             k = self.num_agents
             self._row = row = outcome[:, 0]
             self.pos = outcome[:, 1 : 1 + k]
