@@ -18,6 +18,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import os
+import struct
 import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
@@ -540,6 +541,9 @@ class StepResult:
         return (self.actions != 0) & ~self.moved
 
 
+_FLOAT32 = struct.Struct("f")  # packing rounds to the nearest float32, as numpy's cast does
+
+
 def team_reward(agent_rewards: list[float]) -> float:
     """Σ_i r_i as the batched path computes it: summed in float64 (exact for the tables' float32 values, so in any
     order), then rounded once to float32.
@@ -548,7 +552,7 @@ def team_reward(agent_rewards: list[float]) -> float:
         >>> team_reward([-0.30000001192092896, -0.4000000059604645])
         -0.7000000476837158
     """
-    return float(np.float32(sum(agent_rewards)))
+    return _FLOAT32.unpack(_FLOAT32.pack(sum(agent_rewards)))[0]
 
 
 def check_obs_dtype(obs_dtype: Any) -> np.dtype:
