@@ -25,7 +25,9 @@ class HiddenGoalWorld(GridWorld):
     def __init__(self, num_worlds: int, **kwargs) -> None:
         super().__init__(num_worlds, **kwargs)
         k = self.num_agents
-        self._own_index = np.zeros((self.num_worlds, k), dtype=np.int64)  # where plane 0 is set
+        # agent-major (K, B), as the batched step keeps its positions: where plane 0 is set, and its base
+        self._own_base_t = np.ascontiguousarray(self._own_plane_base.T)
+        self._own_index_t = self._own_base_t.copy()
         self._goal_planes = np.broadcast_to(np.arange(1, k), (k, k - 1))
         self._senders = sender_index(k)
 
@@ -39,11 +41,11 @@ class HiddenGoalWorld(GridWorld):
         return np.concatenate([own, others_goals], axis=2), 1
 
     def _on_place(self, worlds: np.ndarray) -> None:
-        self._own_index[worlds] = self._own_plane_base[worlds] + self.pos[worlds]
+        self._own_index_t[:, worlds] = self._own_base_t[:, worlds] + self.pos[worlds].T
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        self._obs_flat[self._own_index] = 0
-        self._own_index = own_index = self._own_plane_base + self.pos
+        self._obs_flat[self._own_index_t] = 0
+        self._own_index_t = own_index = self._own_base_t + (self.pos.T if self._pos_t is None else self._pos_t)
         self._obs_flat[own_index] = 1
 
     def _single_world_state(self, world) -> None:
@@ -58,7 +60,7 @@ class HiddenGoalWorld(GridWorld):
 
     def _after_single_world_steps(self) -> None:
         super()._after_single_world_steps()
-        self._own_index = self._own_plane_base + self.pos
+        self._own_index_t = self._own_base_t + self.pos.T
 
 
 class HiddenGoal(GridParallelEnv):
