@@ -32,6 +32,7 @@ from wrappers.routing import sender_index
 
 __all__ = [
     "ACTION_NAMES",
+    "MAX_OBSTACLE_DENSITY",
     "MOVES",
     "NUM_ACTIONS",
     "OBS_DTYPES",
@@ -46,6 +47,7 @@ __all__ = [
     "check_memory",
     "check_obs_dtype",
     "distinct_cells",
+    "free_cells_connected",
     "joint_moves",
     "joint_table_entries",
     "make_world",
@@ -82,6 +84,8 @@ MOVES = read_only([[0, 0], [-1, 0], [0, 1], [1, 0], [0, -1]])
 NUM_ACTIONS = len(MOVES)
 # a move code packs (cell, action, moved) as (padded cell * 5 + action) * 2 + moved, see move_codes
 _CODES_PER_CELL = 2 * NUM_ACTIONS
+MAX_OBSTACLE_DENSITY = 0.3
+"""The largest ``obstacle_density``: denser maps are rarely connected, so layouts would take long to draw."""
 OBS_DTYPES = ("float32", "uint8", "bool")
 """The observation dtypes a task can be built with (``obs_dtype``); the planes hold 0 and 1 in each."""
 
@@ -133,8 +137,11 @@ def _build_move_table(size: int) -> np.ndarray:
     return _frozen(np.where(on_grid, target_rows * size + target_cols, np.arange(size * size)[:, None]))
 
 
-def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Move agents one at a time in agent order; a move off the grid or onto an occupied cell is blocked.
+def apply_moves(
+    moves: np.ndarray, pos: np.ndarray, actions: np.ndarray, obstacles: np.ndarray | None = None
+) -> np.ndarray:
+    """Move agents one at a time in agent order; a move off the grid, onto an obstacle or onto an occupied cell is
+    blocked.
 
     This is the one statement of the movement rule: :class:`GridWorld` calls it (through :func:`sequential_moves`),
     or a table tabulated from it (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path
@@ -144,6 +151,7 @@ def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.n
         moves: the (cells, 5) table of :func:`move_table`.
         pos: (W, K) distinct cells per world.
         actions: (W, K) actions in [0, 5).
+        obstacles: optional (W, cells) bool obstacle maps.
 
     Returns:
         The new (W, K) cells.
@@ -152,7 +160,11 @@ def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.n
         >>> apply_moves(move_table(3), np.array([[0, 1]]), np.array([[2, 2]])).tolist()  # agent 0 is blocked by 1
         [[0, 2]]
     """
-    return np.ascontiguousarray(sequential_moves(moves.reshape(-1), pos.T, actions.T).T)
+    pos_t = pos.T
+    targets = moves.reshape(-1).take(pos_t * NUM_ACTIONS + actions.T)
+    if obstacles is not None:
+        targets = np.where(np.take_along_axis(obstacles, targets.T, axis=1).T, pos_t, targets)
+    return np.ascontiguousarray(resolve_in_turn(targets, pos_t).T)
 
 
 def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -567,7 +579,10 @@ def check_obs_dtype(obs_dtype: Any) -> np.dtype:
     return np.dtype(check_choice("obs_dtype", obs_dtype, OBS_DTYPES))
 
 
-_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base", "_unmoved_codes")
+_REBUILT_ON_LOAD = (
+    "_obs_flat", "_obstacles_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base",
+    "_unmoved_codes",
+)
 
 
 class _SingleWorld:
@@ -587,6 +602,10 @@ class GridWorld(ABC):
         shared_reward: every agent receives the team sum Σ r_i when True, its own r_i otherwise.
         obs_dtype: the dtype of the observation planes (and of :meth:`state`): "float32" (default), "uint8" or
             "bool"; the planes hold 0 and 1 in each.
+        obstacle_density: the fraction of cells that are obstacles, in [0, 0.3] (default 0): ``round(density ·
+            size²)`` cells per world, drawn at every reset so that the free cells form one 4-connected region (every
+            start reaches every goal). Obstacles block moves like the grid's edge. With a density above 0 every
+            observation gains one last plane, the obstacle map, and so does :meth:`state`.
 
     Subclasses set :attr:`num_planes` and implement :meth:`_obs_entries` (the full observation of some worlds as
     sparse entries), :meth:`_on_place`, :meth:`_write_step_obs` and :meth:`_write_step_obs_one`, writing only the
@@ -606,6 +625,7 @@ class GridWorld(ABC):
         rewards: RewardConfig | None = None,
         shared_reward: bool = True,
         obs_dtype: Any = "float32",
+        obstacle_density: float = 0.0,
     ) -> None:
         self.num_worlds = check_int("num_worlds", num_worlds, minimum=1)
         self.size = check_int("size", size, minimum=2)
@@ -625,9 +645,21 @@ class GridWorld(ABC):
             raise TypeError(f"shared_reward must be a bool, got {shared_reward!r}")
         self.shared_reward = bool(shared_reward)
         self.obs_dtype = check_obs_dtype(obs_dtype)
+        self.obstacle_density = check_real("obstacle_density", obstacle_density, 0.0, MAX_OBSTACLE_DENSITY)
         n_cells = self.size**2
         b, k = self.num_worlds, self.num_agents
-        self._uses_joint_table = joint_table_entries(self.size, k) <= self.joint_table_limit
+        self.num_obstacles = round(self.obstacle_density * n_cells)
+        if self.num_obstacles + 2 * k > n_cells:
+            raise ValueError(
+                f"obstacle_density={obstacle_density} leaves {n_cells - self.num_obstacles} free cells, fewer than "
+                f"the {2 * k} distinct start and goal cells of num_agents={k}"
+            )
+        self.obstacle_planes = int(self.obstacle_density > 0)
+        """1 when the observations and the state end with the obstacle map, else 0."""
+        # obstacles differ per world, so a world with them steps by the rules, not by the joint table
+        self._uses_joint_table = (
+            joint_table_entries(self.size, k) <= self.joint_table_limit and not self.obstacle_planes
+        )
         check_memory(f"{type(self).__name__}(num_worlds={b}, size={self.size}, num_agents={k})", self.memory_estimate())
 
         # agent-major (K, B) copies keep the batched step's operations contiguous; without the joint table, pos is
@@ -639,6 +671,10 @@ class GridWorld(ABC):
         self.steps = np.zeros(b, dtype=np.int64)
         self.obs = np.zeros((b, k, self.num_planes, self.size, self.size), dtype=self.obs_dtype)
         self.obs.fill(0)  # commit the pages now: later writes to untouched pages would fault one page at a time
+        self.obstacles = np.zeros((b, n_cells), dtype=bool)
+        """(B, size²) bool, True on the obstacle cells of each world."""
+        self._obstacle_cells = np.zeros((b, self.num_obstacles), dtype=np.int64)
+        self._cell_offset = np.arange(b) * n_cells  # a world's first entry in the flat obstacle map
         self._plane_size = n_cells
         self._world_offset = np.arange(b)[:, None] * (k * self.num_planes * n_cells)
         self._observer_offset = (np.arange(k) * (self.num_planes * n_cells))[:, None]
@@ -659,7 +695,7 @@ class GridWorld(ABC):
         """Bytes this world set needs: its observation buffers, per-world state and the shared tables it uses."""
         b, k, cells = self.num_worlds, self.num_agents, self.size**2
         offsets = (2 * self.size - 1) ** 2
-        per_world = k * self.num_planes * cells * self.obs_dtype.itemsize + 8 * (6 * k + 8 * k * k + 4)
+        per_world = k * self.num_planes * cells * self.obs_dtype.itemsize + 8 * (6 * k + 8 * k * k + 4) + cells
         shared = cells * 8 * (NUM_ACTIONS + 2) + offsets * (_CODES_PER_CELL * 4 + 8)
         if self._uses_joint_table:
             shared += joint_table_entries(self.size, k) * 8 * (4 * k + 2)  # the table and its build's temporaries
@@ -671,6 +707,7 @@ class GridWorld(ABC):
         """Flat views of the state arrays, written through in the hot paths, and the shared tables; rebuilt after
         unpickling."""
         self._obs_flat = self.obs.reshape(-1)
+        self._obstacles_flat = self.obstacles.reshape(-1)
         if self._pos_t is not None:
             self.pos = self._pos_t.T
         self._joint = joint_moves(self.size, self.num_agents) if self._uses_joint_table else None
@@ -747,16 +784,27 @@ class GridWorld(ABC):
         """
         if worlds is None:
             worlds = np.arange(self.num_worlds)
-        cells = distinct_cells(rng, len(worlds), self.size**2, 2 * self.num_agents)
-        self._place(cells[:, : self.num_agents], cells[:, self.num_agents :], worlds)
+        k, m = self.num_agents, self.num_obstacles
+        cells = distinct_cells(rng, len(worlds), self.size**2, 2 * k + m)
+        if m:
+            for _ in range(1000):
+                redraw = np.flatnonzero(~free_cells_connected(self.size, cells[:, 2 * k :]))
+                if not redraw.size:
+                    break
+                cells[redraw] = distinct_cells(rng, redraw.size, self.size**2, 2 * k + m)
+            else:
+                raise RuntimeError(f"no connected layout of {m} obstacles found in 1000 draws; lower obstacle_density")
+        self._place(cells[:, :k], cells[:, k : 2 * k], worlds, cells[:, 2 * k :])
 
-    def place(self, pos: Any, goal: Any, worlds: np.ndarray | None = None) -> None:
+    def place(self, pos: Any, goal: Any, worlds: np.ndarray | None = None, obstacles: Any = None) -> None:
         """Start ``worlds`` (all when None) from given cells: for scripted scenarios and tests.
 
         Args:
             pos: (W, K) distinct start cells per world (flat ``row * size + col``).
             goal: (W, K) distinct goal cells per world.
             worlds: the W world indices.
+            obstacles: (W, num_obstacles) distinct obstacle cells per world, on no start or goal; None keeps the
+                worlds' obstacles (there must be none on the new cells).
 
         Example:
             >>> from commgrid.tasks import HiddenGoalWorld
@@ -771,12 +819,25 @@ class GridWorld(ABC):
         shape = (len(worlds), self.num_agents)
         if pos.shape != shape:
             raise ValueError(f"pos and goal must be integer cells shaped {shape}, got {pos.shape}")
-        self._place(pos, goal, worlds)
+        if obstacles is None:
+            obstacles = self._obstacle_cells[worlds]
+        obstacles = check_cells("obstacles", obstacles, self.size)
+        if obstacles.shape != (len(worlds), self.num_obstacles):
+            expected = (len(worlds), self.num_obstacles)
+            raise ValueError(f"obstacles must be cells shaped {expected}, got {obstacles.shape}")
+        for name, cells in (("pos", pos), ("goal", goal)):
+            if (cells[:, :, None] == obstacles[:, None, :]).any():
+                raise ValueError(f"{name} cells must not be obstacles, got {cells.tolist()}")
+        self._place(pos, goal, worlds, obstacles)
 
-    def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray) -> None:
+    def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray, obstacles: np.ndarray) -> None:
         # write only what changes: clear the entries the old episode set, then set the new episode's
-        old_index, _ = self._obs_entries(worlds)
-        self._obs_flat[old_index] = 0
+        for old_index in self._all_obs_entries(worlds)[0]:
+            self._obs_flat[old_index] = 0
+        if self.num_obstacles:
+            self.obstacles[worlds] = False
+            self._obstacle_cells[worlds] = obstacles
+            self.obstacles[worlds[:, None], obstacles] = True
         self.pos[worlds] = pos
         self.goal[worlds] = goal
         self._goal_t[:, worlds] = goal.T
@@ -792,8 +853,17 @@ class GridWorld(ABC):
             self._row[worlds] = pos @ row_weights
             self._goal_row[worlds] = goal @ row_weights
         self._on_place(worlds)
+        for index, values in zip(*self._all_obs_entries(worlds)):
+            self._obs_flat[index] = values
+
+    def _all_obs_entries(self, worlds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray | int]]:
+        """The task's :meth:`_obs_entries` and, with obstacles, every observer's last plane (the obstacle map)."""
         index, values = self._obs_entries(worlds)
-        self._obs_flat[index] = values
+        if not self.obstacle_planes:
+            return [index], [values]
+        plane = np.full((self.num_agents, 1), self.num_planes - 1)
+        obstacle_index = self.obs_index(plane, self._obstacle_cells[worlds][:, None, :], worlds)
+        return [index, obstacle_index], [values, 1]
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Move every agent in agent order, then score, terminate and truncate.
@@ -824,7 +894,10 @@ class GridWorld(ABC):
             prev_t = self._pos_t
             prev_pos = prev_t.T
             index_t = prev_t * NUM_ACTIONS + actions_t  # (cell, action), the row of both tables
-            self._pos_t = pos_t = resolve_in_turn(self._move_flat.take(index_t), prev_t)
+            targets = self._move_flat.take(index_t)
+            if self.num_obstacles:  # an obstacle blocks like the grid's edge: the target is the agent's own cell
+                targets = np.where(self._obstacles_flat.take(targets + self._cell_offset), prev_t, targets)
+            self._pos_t = pos_t = resolve_in_turn(targets, prev_t)
             self.pos = pos_t.T
             codes_t = self._unmoved_codes.take(index_t) + (pos_t != prev_t)
             terminated = (pos_t == self._goal_t).all(axis=0)
@@ -854,11 +927,11 @@ class GridWorld(ABC):
             world = self._scalar = self._single_world()
         pos = world.pos
         prev = pos.copy()
-        moves = world.tables.moves
+        moves, obstacles = world.tables.moves, world.obstacles
         for i, action in enumerate(actions):
             here = pos[i]
             target = moves[here * NUM_ACTIONS + action]
-            if target != here and target not in pos:
+            if target != here and target not in pos and target not in obstacles:
                 pos[i] = target
         table, base = world.tables.rewards, world.tables.code_base
         agent_rewards = [table[base[p] + a + a + (p != q) + offset]
@@ -890,6 +963,7 @@ class GridWorld(ABC):
         world.obs_view = memoryview(self._obs_flat)
         world.one, world.zero = self.obs_dtype.type(1).item(), self.obs_dtype.type(0).item()
         world.pos = self.pos[0].tolist()
+        world.obstacles = frozenset(self._obstacle_cells[0].tolist())
         world.goal = self.goal[0].tolist()
         world.offsets = self._goal_offset_t[:, 0].tolist()
         world.steps = int(self.steps[0])
@@ -903,23 +977,29 @@ class GridWorld(ABC):
             self._row = self.pos @ (self._joint.cell_weights * self._joint.num_joint_actions)
 
     def state(self, worlds: np.ndarray | None = None) -> np.ndarray:
-        """Return the global state: for every agent in order its position plane then its goal plane.
+        """Return the global state: for every agent in order its position plane then its goal plane (then the
+        obstacle map, with obstacles).
 
         Args:
             worlds: indices of the worlds (all when None).
 
         Returns:
-            (W, 2K, size, size) of the observation dtype.
+            (W, 2K (+1), size, size) of the observation dtype.
         """
         pos = self.pos if worlds is None else self.pos[worlds]
         goal = self.goal if worlds is None else self.goal[worlds]
         w, k = pos.shape
         cells = self._plane_size
-        state = np.zeros((w, 2 * k, self.size, self.size), dtype=self.obs_dtype)
+        planes = 2 * k + self.obstacle_planes
+        state = np.zeros((w, planes, self.size, self.size), dtype=self.obs_dtype)
         flat = state.reshape(-1)
-        base = np.arange(w)[:, None] * (2 * k * cells) + np.arange(0, 2 * k * cells, 2 * cells)
+        world_base = np.arange(w)[:, None] * (planes * cells)
+        base = world_base + np.arange(0, 2 * k * cells, 2 * cells)
         flat[base + pos] = 1
         flat[base + cells + goal] = 1
+        if self.num_obstacles:
+            obstacles = self._obstacle_cells if worlds is None else self._obstacle_cells[worlds]
+            flat[world_base + 2 * k * cells + obstacles] = 1
         return state
 
     def observations(self, worlds: np.ndarray) -> np.ndarray:
@@ -929,11 +1009,11 @@ class GridWorld(ABC):
         Args:
             worlds: the W world indices.
         """
-        index, values = self._obs_entries(worlds)
         out = np.zeros((len(worlds), *self.obs.shape[1:]), dtype=self.obs_dtype)
         world_size = out[0].size if len(worlds) else 0
-        local = index - self._world_offset[worlds][..., None] + (np.arange(len(worlds)) * world_size)[:, None, None]
-        out.reshape(-1)[local] = values
+        shift = (np.arange(len(worlds)) * world_size)[:, None, None] - self._world_offset[worlds][..., None]
+        for index, values in zip(*self._all_obs_entries(worlds)):
+            out.reshape(-1)[index + shift] = values
         return out
 
     def positions(self) -> np.ndarray:
@@ -976,6 +1056,34 @@ def distinct_cells(rng: np.random.Generator, num_worlds: int, cells: int, count:
         if redraw.size:
             draws[redraw] = rng.integers(0, cells, (redraw.size, count))
     return draws
+
+
+def free_cells_connected(size: int, obstacles: np.ndarray) -> np.ndarray:
+    """Whether the cells that are not ``obstacles`` (W, M) form one 4-connected region, per world ((W,) bool).
+
+    A flood fill from one free cell, vectorised over worlds (at most size² rounds of four shifts).
+
+    Example:
+        >>> free_cells_connected(3, np.array([[1, 4, 7], [0, 4, 8]])).tolist()  # a wall down the middle, a diagonal
+        [False, True]
+    """
+    w, cells = len(obstacles), size * size
+    free = np.ones((w, cells), dtype=bool)
+    free[np.arange(w)[:, None], obstacles] = False
+    reached = np.zeros_like(free)
+    reached[np.arange(w), free.argmax(axis=1)] = True
+    free, reached = free.reshape(w, size, size), reached.reshape(w, size, size)
+    for _ in range(cells):
+        grown = reached.copy()
+        grown[:, 1:] |= reached[:, :-1]
+        grown[:, :-1] |= reached[:, 1:]
+        grown[:, :, 1:] |= reached[:, :, :-1]
+        grown[:, :, :-1] |= reached[:, :, 1:]
+        grown &= free
+        if np.array_equal(grown, reached):
+            break
+        reached = grown
+    return (reached == free).all(axis=(1, 2))
 
 
 def make_world(world_class: type[GridWorld], num_worlds: int, **kwargs: Any) -> GridWorld:

@@ -21,8 +21,8 @@ def observation_box(world: GridWorld) -> spaces.Box:
 
 
 def state_box(world: GridWorld) -> spaces.Box:
-    """The space of ``world``'s global state: (2K, size, size) planes in its ``obs_dtype``."""
-    return spaces.Box(0, 1, (2 * world.num_agents, world.size, world.size), world.obs_dtype)
+    """The space of ``world``'s global state: (2K (+1 obstacle map), size, size) planes in its ``obs_dtype``."""
+    return spaces.Box(0, 1, (2 * world.num_agents + world.obstacle_planes, world.size, world.size), world.obs_dtype)
 
 
 def validate_actions(actions: dict, agents: list[str]) -> list[int]:
@@ -161,9 +161,11 @@ class GridParallelEnv(ParallelEnv):
 
         world = self.world
         sensor_range = getattr(world, "sensor_range", None)
+        obstacles = world.obstacles[0] if world.num_obstacles else None
         if self.render_mode == "rgb_array":
-            return rendering.render_rgb(world.size, world.pos[0], world.goal[0], sensor_range=sensor_range)
-        text = rendering.render_ansi(world.size, world.pos[0], world.goal[0])
+            return rendering.render_rgb(world.size, world.pos[0], world.goal[0], sensor_range=sensor_range,
+                                        obstacles=obstacles)
+        text = rendering.render_ansi(world.size, world.pos[0], world.goal[0], obstacles)
         if self.render_mode == "human":
             print(text)
             return None

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from commgrid.core import read_only, validate_layout
+from commgrid.core import check_cells, read_only, validate_layout
 from wrappers._checks import check_int
 
 BASE_PALETTE = read_only(
@@ -41,6 +41,8 @@ GRID_LINE = read_only([170, 170, 170], np.uint8)
 STRIP_BACKGROUND = read_only([225, 225, 225], np.uint8)
 BIT_ON = read_only([0, 0, 0], np.uint8)
 BIT_OFF = read_only([255, 255, 255], np.uint8)
+OBSTACLE = read_only([64, 64, 64], np.uint8)
+"""The colour of an obstacle cell."""
 SENSOR_ALPHA = 0.25
 """Opacity of the sensor-range tint over the white background."""
 
@@ -134,7 +136,20 @@ def _grid_geometry(size: int, cell_px: int) -> tuple[np.ndarray, np.ndarray, np.
     return cells, line, ring, disc
 
 
-def _draw_grid(size: int, pos: np.ndarray, goal: np.ndarray, sensor_range: int | None, cell_px: int) -> np.ndarray:
+def _obstacle_cells(size: int, obstacles: np.ndarray | None) -> np.ndarray:
+    if obstacles is None:
+        return np.zeros(0, dtype=np.int64)
+    array = np.asarray(obstacles)
+    if array.dtype == bool:  # a (size²,) or (size, size) map
+        if array.size != size * size:
+            raise ValueError(f"an obstacle map must have {size * size} cells, got shape {array.shape}")
+        return np.flatnonzero(array)
+    return check_cells("obstacles", array.reshape(-1), size)
+
+
+def _draw_grid(
+    size: int, pos: np.ndarray, goal: np.ndarray, sensor_range: int | None, cell_px: int, obstacles: np.ndarray
+) -> np.ndarray:
     num_agents = len(pos)
     colors = agent_colors(num_agents)
     cells, line, ring, disc = _grid_geometry(size, cell_px)
@@ -149,6 +164,8 @@ def _draw_grid(size: int, pos: np.ndarray, goal: np.ndarray, sensor_range: int |
         mixed = covered.T.astype(np.float64) @ colors.astype(np.float64) / np.maximum(count, 1)
         tinted = (1.0 - SENSOR_ALPHA) * cell_colors + SENSOR_ALPHA * mixed
         cell_colors = np.where(count > 0, tinted, cell_colors)
+    cell_colors = np.array(cell_colors)
+    cell_colors[obstacles] = OBSTACLE
     image = np.round(cell_colors).astype(np.uint8)[cells]
     image[line] = GRID_LINE
 
@@ -210,10 +227,12 @@ def render_rgb(
     sensor_range: int | None = None,
     messages: np.ndarray | None = None,
     cell_px: int = 24,
+    obstacles: np.ndarray | None = None,
 ) -> np.ndarray:
     """Draw one world as an RGB frame (geometry in the module docstring).
 
-    White background, grey grid lines, each goal a hollow square and each agent a filled disc in the agent's colour.
+    White background, grey grid lines, obstacle cells filled dark grey (:data:`OBSTACLE`), each goal a hollow square
+    and each agent a filled disc in the agent's colour.
     With ``sensor_range`` every cell within that Chebyshev distance of an agent is tinted with the agent's colour at
     opacity :data:`SENSOR_ALPHA` (cells in several agents' ranges get the mean of their colours). With ``messages``
     a grey strip follows below the grid: with pitch ``p = max(4, cell_px // 3)`` and margin ``m = p // 2`` it is
@@ -228,6 +247,7 @@ def render_rgb(
         sensor_range: Chebyshev radius to tint around each agent, or None for no tint.
         messages: bits ``(K, bits)`` (bool or 0/1) to show under the grid, or None for no strip.
         cell_px: pixels per cell (at least 8).
+        obstacles: the obstacle cells (integer indices) or a bool map of ``size²`` cells, or None.
 
     Returns:
         A new uint8 array ``(H, W, 3)``: ``H = W = size * cell_px + 1`` without messages.
@@ -248,7 +268,7 @@ def render_rgb(
     cell_px = check_int("cell_px", cell_px, minimum=MIN_CELL_PX)
     if sensor_range is not None:
         sensor_range = check_int("sensor_range", sensor_range, minimum=0)
-    grid = _draw_grid(int(size), pos, goal, sensor_range, cell_px)
+    grid = _draw_grid(int(size), pos, goal, sensor_range, cell_px, _obstacle_cells(int(size), obstacles))
     if messages is None:
         return grid
     bits = _check_messages(messages, len(pos))
@@ -263,17 +283,19 @@ _AGENT_SYMBOLS = "0123456789ABCDEFGHIJKLMNOP"
 _GOAL_SYMBOLS = "abcdefghijklmnopqrstuvwxyz"
 
 
-def render_ansi(size: int, pos: np.ndarray, goal: np.ndarray) -> str:
+def render_ansi(size: int, pos: np.ndarray, goal: np.ndarray, obstacles: np.ndarray | None = None) -> str:
     """Draw one world as text, one line per grid row.
 
-    ``.`` an empty cell; agent ``k`` is the digit ``k`` for ``k < 10`` and an upper-case letter beyond (``A`` is agent
-    10); the goal of agent ``k`` is the ``k``-th lower-case letter (``a`` for agent 0); an agent standing on its own
-    goal is ``*``; an agent standing on another agent's goal hides that goal. At most 26 agents.
+    ``.`` an empty cell, ``#`` an obstacle; agent ``k`` is the digit ``k`` for ``k < 10`` and an upper-case letter
+    beyond (``A`` is agent 10); the goal of agent ``k`` is the ``k``-th lower-case letter (``a`` for agent 0); an
+    agent standing on its own goal is ``*``; an agent standing on another agent's goal hides that goal. At most 26
+    agents.
 
     Args:
         size: side of the square grid.
         pos: the agents' cells ``(K,)``, distinct.
         goal: the goals' cells ``(K,)``, distinct.
+        obstacles: as for :func:`render_rgb`.
 
     Returns:
         ``size`` lines of ``size`` characters, each ending in a newline.
@@ -291,6 +313,7 @@ def render_ansi(size: int, pos: np.ndarray, goal: np.ndarray) -> str:
     if len(pos) > len(_GOAL_SYMBOLS):
         raise ValueError(f"render_ansi draws at most {len(_GOAL_SYMBOLS)} agents, got {len(pos)}")
     cells = np.full(size * size, ".", dtype="<U1")
+    cells[_obstacle_cells(int(size), obstacles)] = "#"
     cells[goal] = list(_GOAL_SYMBOLS[: len(goal)])
     cells[pos] = list(_AGENT_SYMBOLS[: len(pos)])
     cells[pos[pos == goal]] = "*"

@@ -292,3 +292,79 @@ def test_a_world_pickled_between_single_world_steps_continues_identically(world_
         assert world.step_one(actions[0].tolist()) == copy.step_one(actions[0].tolist())
         np.testing.assert_array_equal(world.obs, copy.obs)
         np.testing.assert_array_equal(world.pos, copy.pos)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# obstacles
+# ---------------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+@pytest.mark.parametrize(("size", "num_agents", "density"), [(10, 2, 0.2), (6, 3, 0.3), (20, 4, 0.1)])
+def test_obstacles_are_never_entered_and_the_map_is_connected_and_observed(world_class, size, num_agents, density):
+    from commgrid.core import free_cells_connected
+
+    world = world_class(32, size=size, num_agents=num_agents, max_cycles=15, obstacle_density=density)
+    assert world.num_obstacles == round(density * size * size) and world.obstacle_planes == 1
+    rng = np.random.default_rng(1)
+    world.reset(rng)
+    blocked_by_obstacles = 0
+    for _ in range(120):
+        cells = world._obstacle_cells
+        assert free_cells_connected(size, cells).all()
+        assert world.obstacles.sum(axis=1).tolist() == [world.num_obstacles] * 32
+        assert not world.obstacles[np.arange(32)[:, None], world.pos].any()
+        assert not world.obstacles[np.arange(32)[:, None], world.goal].any()
+        maps = world.obs[:, :, -1].reshape(32, num_agents, -1)
+        np.testing.assert_array_equal(maps, np.repeat(world.obstacles[:, None], num_agents, axis=1))
+        np.testing.assert_array_equal(world.state()[:, -1].reshape(32, -1), world.obstacles)
+        np.testing.assert_array_equal(world.observations(np.arange(32)), world.obs)
+        before = world.pos.copy()
+        actions = rng.integers(0, 5, (32, num_agents))
+        targets = move_table(size)[before, actions]
+        result = world.step(actions)
+        into_obstacle = world.obstacles[np.arange(32)[:, None], targets]
+        assert not result.moved[into_obstacle].any()
+        blocked_by_obstacles += into_obstacle.sum()
+        done = np.flatnonzero(result.terminated | result.truncated)
+        if done.size:
+            world.reset(rng, done)
+    assert blocked_by_obstacles > 100
+
+
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+def test_single_world_path_with_obstacles_steps_as_the_batched_one(world_class):
+    kwargs = dict(size=8, num_agents=3, max_cycles=20, obstacle_density=0.25)
+    batched = run_one(world_class(1, **kwargs), 300, seed=3, use_step_one=lambda t: False)
+    scalar = run_one(world_class(1, **kwargs), 300, seed=3, use_step_one=lambda t: t % 3 > 0)
+    for a, b in zip(batched, scalar, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_obstacles_can_be_placed_and_apply_moves_respects_them():
+    world = HiddenGoalWorld(1, size=3, obstacle_density=0.12)  # one obstacle
+    world.place([[0, 8]], [[2, 6]], obstacles=[[1]])
+    result = world.step(np.array([[2, 0]]))  # agent 0 moves east into the obstacle
+    assert world.pos.tolist() == [[0, 8]] and result.blocked.tolist() == [[True, False]]
+    with pytest.raises(ValueError, match="obstacles"):
+        world.place([[0, 8]], [[2, 6]], obstacles=[[8]])
+    with pytest.raises(ValueError, match="obstacles must be cells shaped"):
+        world.place([[0, 8]], [[2, 6]], obstacles=[[1, 2]])
+    obstacles = np.zeros((1, 9), dtype=bool)
+    obstacles[0, 1] = True
+    moved = apply_moves(move_table(3), np.array([[0, 8]]), np.array([[2, 1]]), obstacles)
+    assert moved.tolist() == [[0, 5]]
+
+
+@pytest.mark.parametrize(
+    ("density", "error", "match"),
+    [(-0.1, ValueError, "obstacle_density must be >= 0.0"), (0.31, ValueError, "obstacle_density must be <= 0.3"),
+     ("dense", TypeError, "obstacle_density"), (True, TypeError, "obstacle_density")],
+)
+def test_bad_obstacle_density(density, error, match):
+    with pytest.raises(error, match=match):
+        HiddenGoalWorld(1, obstacle_density=density)
+
+
+def test_obstacles_leave_room_for_the_agents():
+    with pytest.raises(ValueError, match="free cells"):
+        HiddenGoalWorld(1, size=3, num_agents=4, obstacle_density=0.2)

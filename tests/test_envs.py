@@ -484,3 +484,21 @@ def test_observation_dtype_on_both_faces(task, obs_dtype):
         if not env.agents:
             obs, _ = env.reset()
             float_obs, _ = float_env.reset()
+
+
+@pytest.mark.parametrize("task", [HiddenGoal, CoordinatedSearch])
+def test_obstacle_setting_passes_the_checkers_and_adds_one_last_plane(task):
+    env = task(obstacle_density=0.2)
+    pzt.parallel_api_test(env, num_cycles=200)
+    k = env.world.num_agents
+    planes = (k if task is HiddenGoal else 2 * k) + 1
+    assert env.observation_space("agent_0").shape == (planes, 10, 10) and env.state_space.shape == (2 * k + 1, 10, 10)
+    obs, _ = env.reset(seed=0)
+    for agent in env.agents:
+        np.testing.assert_array_equal(obs[agent][-1].reshape(-1), env.world.obstacles[0])
+    text = task(obstacle_density=0.2, render_mode="ansi")
+    text.reset(seed=0)
+    assert text.render().count("#") == 20
+    venv = GridVectorEnv(task, 4, obstacle_density=0.2)
+    vobs, _ = venv.reset(seed=0)
+    assert vobs.shape == (4, k, planes, 10, 10) and venv.state().shape == (4, 2 * k + 1, 10, 10)

@@ -201,3 +201,14 @@ def test_write_gif_rejects_bad_frames(tmp_path):
     with pytest.raises(ValueError, match="fps"):
         write_gif([frame], tmp_path / "a.gif", fps=0)
     assert not (tmp_path / "a.gif").exists()
+
+
+def test_obstacles_are_drawn_in_both_modes():
+    from commgrid.rendering import OBSTACLE, render_ansi, render_rgb
+
+    frame = render_rgb(3, np.array([0, 8]), np.array([2, 6]), cell_px=10, obstacles=np.array([4]))
+    assert frame[15, 15].tolist() == OBSTACLE.tolist() and frame[25, 5].tolist() != OBSTACLE.tolist()
+    mask = np.zeros(9, dtype=bool)
+    mask[4] = True
+    np.testing.assert_array_equal(render_rgb(3, np.array([0, 8]), np.array([2, 6]), cell_px=10, obstacles=mask), frame)
+    assert render_ansi(3, np.array([0, 8]), np.array([2, 6]), np.array([4, 3])) == "0.a\n##.\nb.1\n"

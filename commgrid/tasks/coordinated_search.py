@@ -66,7 +66,7 @@ class CoordinatedSearchWorld(GridWorld):
 
     @property
     def num_planes(self) -> int:
-        return 2 * self.num_agents
+        return 2 * self.num_agents + self.obstacle_planes
 
     def visible(self, worlds: np.ndarray | None = None) -> np.ndarray:
         """Return (W, K, K) bool: ``[w, i, m]`` is whether observer i sees the goal of its m-th plane pair's agent."""

@@ -33,7 +33,7 @@ class HiddenGoalWorld(GridWorld):
 
     @property
     def num_planes(self) -> int:
-        return self.num_agents
+        return self.num_agents + self.obstacle_planes
 
     def _obs_entries(self, worlds: np.ndarray) -> tuple[np.ndarray, int]:
         own = self.obs_index(0, self.pos[worlds][:, :, None], worlds)
