@@ -46,13 +46,16 @@ __all__ = [
     "check_cells",
     "check_memory",
     "check_obs_dtype",
+    "check_obstacle_density",
     "distinct_cells",
+    "draw_layouts",
     "free_cells_connected",
     "joint_moves",
     "joint_table_entries",
     "make_world",
     "move_codes",
     "move_table",
+    "obstacle_map",
     "padded_cells",
     "read_only",
     "relative_rewards",
@@ -63,6 +66,7 @@ __all__ = [
     "team_reward",
     "unmoved_codes",
     "validate_layout",
+    "well_formed",
 ]
 
 
@@ -567,6 +571,16 @@ def team_reward(agent_rewards: list[float]) -> float:
     return _FLOAT32.unpack(_FLOAT32.pack(sum(agent_rewards)))[0]
 
 
+def check_obstacle_density(obstacle_density: Any) -> float:
+    """``obstacle_density`` as a float in [0, :data:`MAX_OBSTACLE_DENSITY`] (TypeError/ValueError naming it).
+
+    Example:
+        >>> check_obstacle_density(0.1)
+        0.1
+    """
+    return check_real("obstacle_density", obstacle_density, 0.0, MAX_OBSTACLE_DENSITY)
+
+
 def check_obs_dtype(obs_dtype: Any) -> np.dtype:
     """``obs_dtype`` (a name of :data:`OBS_DTYPES` or the numpy type) as a numpy dtype.
 
@@ -645,7 +659,7 @@ class GridWorld(ABC):
             raise TypeError(f"shared_reward must be a bool, got {shared_reward!r}")
         self.shared_reward = bool(shared_reward)
         self.obs_dtype = check_obs_dtype(obs_dtype)
-        self.obstacle_density = check_real("obstacle_density", obstacle_density, 0.0, MAX_OBSTACLE_DENSITY)
+        self.obstacle_density = check_obstacle_density(obstacle_density)
         n_cells = self.size**2
         b, k = self.num_worlds, self.num_agents
         self.num_obstacles = round(self.obstacle_density * n_cells)
@@ -785,15 +799,7 @@ class GridWorld(ABC):
         if worlds is None:
             worlds = np.arange(self.num_worlds)
         k, m = self.num_agents, self.num_obstacles
-        cells = distinct_cells(rng, len(worlds), self.size**2, 2 * k + m)
-        if m:
-            for _ in range(1000):
-                redraw = np.flatnonzero(~free_cells_connected(self.size, cells[:, 2 * k :]))
-                if not redraw.size:
-                    break
-                cells[redraw] = distinct_cells(rng, redraw.size, self.size**2, 2 * k + m)
-            else:
-                raise RuntimeError(f"no connected layout of {m} obstacles found in 1000 draws; lower obstacle_density")
+        cells = draw_layouts(rng, len(worlds), self.size, k, m)
         self._place(cells[:, :k], cells[:, k : 2 * k], worlds, cells[:, 2 * k :])
 
     def place(self, pos: Any, goal: Any, worlds: np.ndarray | None = None, obstacles: Any = None) -> None:
@@ -1056,6 +1062,77 @@ def distinct_cells(rng: np.random.Generator, num_worlds: int, cells: int, count:
         if redraw.size:
             draws[redraw] = rng.integers(0, cells, (redraw.size, count))
     return draws
+
+
+def draw_layouts(
+    rng: np.random.Generator, num_worlds: int, size: int, num_agents: int, num_obstacles: int
+) -> np.ndarray:
+    """Draw every world's layout as the tasks' resets do: K starts, K goals and the obstacles, all distinct cells;
+    with obstacles, layouts that are not :func:`well_formed` are redrawn.
+
+    Returns:
+        (W, 2K + num_obstacles) int64: the starts, then the goals, then the obstacle cells.
+
+    Raises:
+        RuntimeError: if no connected layout turned up in 1000 draws (a density far above the allowed range).
+
+    Example:
+        >>> draw_layouts(np.random.default_rng(0), 3, 5, 2, 4).shape
+        (3, 8)
+    """
+    count = 2 * num_agents + num_obstacles
+    cells = distinct_cells(rng, num_worlds, size * size, count)
+    if num_obstacles:
+        for _ in range(1000):
+            goals, obstacles = cells[:, num_agents : 2 * num_agents], cells[:, 2 * num_agents :]
+            redraw = np.flatnonzero(~well_formed(size, obstacles, goals))
+            if not redraw.size:
+                break
+            cells[redraw] = distinct_cells(rng, redraw.size, size * size, count)
+        else:
+            raise RuntimeError(f"no connected layout of {num_obstacles} obstacles found in 1000 draws")
+    return cells
+
+
+def well_formed(size: int, obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Whether every agent can reach its goal even with every other agent parked on its own, per world ((W,) bool).
+
+    The free cells that are no goal form one 4-connected region, and every goal borders it: then each start (never a
+    goal) reaches each goal without crossing an obstacle or another goal, and no parked agent walls anyone off (the
+    "well-formed" instances of multi-agent path finding).
+
+    Args:
+        size: the side of the grid.
+        obstacles: (W, M) obstacle cells.
+        goals: (W, K) goal cells.
+
+    Example:
+        >>> well_formed(3, np.array([[1, 4], [2, 6]]), np.array([[3, 8], [0, 8]])).tolist()  # goal 3 cuts off cell 0
+        [False, True]
+    """
+    blocked = np.concatenate([obstacles, goals], axis=1)
+    connected = free_cells_connected(size, blocked)
+    open_cells = ~obstacle_map(size, blocked)
+    rows, cols = np.divmod(goals, size)
+    borders = np.zeros(goals.shape, dtype=bool)
+    world = np.arange(len(goals))[:, None]
+    for d_row, d_col in MOVES[1:]:
+        r, c = rows + d_row, cols + d_col
+        inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
+        borders |= inside & open_cells[world, np.where(inside, r * size + c, 0)]
+    return connected & borders.all(axis=1)
+
+
+def obstacle_map(size: int, cells: np.ndarray) -> np.ndarray:
+    """The (W, size²) bool maps of obstacle ``cells`` (W, M).
+
+    Example:
+        >>> obstacle_map(2, np.array([[3]])).tolist()
+        [[False, False, False, True]]
+    """
+    maps = np.zeros((len(cells), size * size), dtype=bool)
+    maps[np.arange(len(cells))[:, None], cells] = True
+    return maps
 
 
 def free_cells_connected(size: int, obstacles: np.ndarray) -> np.ndarray:

@@ -32,7 +32,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from commgrid.core import MOVES, apply_moves, check_cells, distinct_cells, move_table, read_only, validate_layout
+from commgrid.core import (
+    MOVES,
+    apply_moves,
+    check_cells,
+    check_obstacle_density,
+    distinct_cells,
+    draw_layouts,
+    move_table,
+    obstacle_map,
+    read_only,
+    validate_layout,
+)
 from wrappers._checks import check_int
 
 __all__ = [
@@ -55,12 +66,19 @@ def _check_size(size: int) -> int:
     return check_int("size", size, minimum=1)
 
 
-def _neighbours(size: int, cells: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Target cells of ``actions`` taken from ``cells`` and whether they lie on the grid (same shapes)."""
+def _neighbours(
+    size: int, obstacles: np.ndarray | None, cells: np.ndarray, actions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Target cells of ``actions`` taken from ``cells`` (world axis first) and whether they lie on the grid and off
+    the ``obstacles`` (B, size²) of their world (same shapes)."""
     rows = cells // size + MOVES[actions, 0]
     cols = cells % size + MOVES[actions, 1]
     on_grid = (rows >= 0) & (rows < size) & (cols >= 0) & (cols < size)
-    return rows * size + cols, on_grid
+    targets = rows * size + cols
+    if obstacles is not None:
+        world = np.arange(len(obstacles)).reshape(-1, *([1] * (targets.ndim - 1)))
+        on_grid &= ~obstacles[world, np.where(on_grid, targets, 0)]
+    return targets, on_grid
 
 
 def _distance(size: int, cells: np.ndarray, others: np.ndarray) -> np.ndarray:
@@ -119,18 +137,21 @@ def _distance_fields(size: int, goal: np.ndarray, blocked: np.ndarray) -> np.nda
     return grid.reshape(blocked.shape)
 
 
-def _improving_moves(size: int, pos: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _improving_moves(
+    size: int, obstacles: np.ndarray | None, pos: np.ndarray, goal: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every agent's moves toward its goal, each ``(B, K, 2)``, preferred first and 0-padded, and where it is walled in.
 
-    Returns ``(shortest, manhattan, walled)``. ``manhattan`` holds the moves that shorten the Manhattan distance.
-    ``shortest`` holds the first moves of shortest paths around the agents standing on their own goals; where those
-    leave the rectangle between the agent and its goal clear (nearly always) they are the Manhattan moves. Where they
-    wall the goal off completely (``walled``, ``(B, K)`` bool) ``shortest`` falls back to the Manhattan moves and the
-    walls are asked to yield.
+    Returns ``(shortest, manhattan, walled)``. ``manhattan`` holds the moves that shorten the Manhattan distance (with
+    ``obstacles``, the shortest-path distance around them). ``shortest`` holds the first moves of shortest paths
+    around the agents standing on their own goals (and the obstacles); where those leave the rectangle between the
+    agent and its goal clear (nearly always, without obstacles) they are the Manhattan moves. Where they wall the goal
+    off completely (``walled``, ``(B, K)`` bool) ``shortest`` falls back to the Manhattan moves and the walls are
+    asked to yield.
     """
     num_agents = pos.shape[1]
     preference = _preference(size, pos, goal)
-    targets, on_grid = _neighbours(size, pos[..., None], preference)
+    targets, on_grid = _neighbours(size, obstacles, pos[..., None], preference)
     manhattan = on_grid & (_distance(size, targets, goal[..., None]) < _distance(size, pos, goal)[..., None])
 
     rows, cols = pos // size, pos % size
@@ -141,18 +162,27 @@ def _improving_moves(size: int, pos: np.ndarray, goal: np.ndarray) -> tuple[np.n
     parked = (pos == goal)[:, None, :] & ~np.eye(num_agents, dtype=bool)
     inside = (rows[:, None, :] >= row_low) & (rows[:, None, :] <= row_high)
     inside &= (cols[:, None, :] >= col_low) & (cols[:, None, :] <= col_high)
-    world, agent = np.nonzero((parked & inside).any(axis=2) & (pos != goal))
+    if obstacles is None:
+        world, agent = np.nonzero((parked & inside).any(axis=2) & (pos != goal))
+    else:
+        world, agent = np.nonzero(pos != goal)
     shortest = manhattan.copy()
     walled = np.zeros(pos.shape, dtype=bool)
     if world.size:
-        blocked = np.zeros((world.size, size * size), dtype=bool)
+        blocked = np.zeros((world.size, size * size), dtype=bool) if obstacles is None else obstacles[world]
+        safe_targets = np.where(on_grid[world, agent], targets[world, agent], 0)
+
+        def first_steps(field: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            own = field[np.arange(world.size), pos[world, agent]]
+            ahead = np.take_along_axis(field, safe_targets, axis=1)
+            return own < size * size, on_grid[world, agent] & (ahead == own[:, None] - 1)
+
+        if obstacles is not None:  # shortest paths around the obstacles take the place of the Manhattan moves
+            manhattan[world, agent] = first_steps(_distance_fields(size, goal[world, agent], blocked))[1]
+            blocked = blocked.copy()
         walls = np.nonzero(parked[world, agent])
         blocked[walls[0], pos[world[walls[0]], walls[1]]] = True
-        field = _distance_fields(size, goal[world, agent], blocked)
-        own = field[np.arange(world.size), pos[world, agent]]
-        ahead = np.take_along_axis(field, np.where(on_grid[world, agent], targets[world, agent], 0), axis=1)
-        reachable = own < size * size
-        along = on_grid[world, agent] & (ahead == own[:, None] - 1)
+        reachable, along = first_steps(_distance_fields(size, goal[world, agent], blocked))
         shortest[world, agent] = np.where(reachable[:, None], along, manhattan[world, agent])
         walled[world, agent] = ~reachable
 
@@ -164,9 +194,11 @@ def _improving_moves(size: int, pos: np.ndarray, goal: np.ndarray) -> tuple[np.n
     return first_two(shortest), first_two(manhattan), walled
 
 
-def _first_free(size: int, occupied: np.ndarray, cell: np.ndarray, options: np.ndarray) -> np.ndarray:
+def _first_free(
+    size: int, obstacles: np.ndarray | None, occupied: np.ndarray, cell: np.ndarray, options: np.ndarray
+) -> np.ndarray:
     """The first action of ``options`` ``(B, C)`` whose target from ``cell`` ``(B,)`` is free; 0 if none is."""
-    targets, on_grid = _neighbours(size, cell[:, None], options)
+    targets, on_grid = _neighbours(size, obstacles, cell[:, None], options)
     free = on_grid & (options > 0) & (_occupant(occupied, targets, on_grid) < 0)
     return np.where(free.any(axis=1), options[np.arange(len(cell)), free.argmax(axis=1)], 0)
 
@@ -180,11 +212,12 @@ def _side_steps(preferred: np.ndarray, parity: np.ndarray) -> np.ndarray:
 
 
 def _fallback_move(
-    size: int, occupied: np.ndarray, goal: np.ndarray, cell: np.ndarray, options: np.ndarray
+    size: int,
+    obstacles: np.ndarray | None, occupied: np.ndarray, goal: np.ndarray, cell: np.ndarray, options: np.ndarray
 ) -> np.ndarray:
     """The first free move of ``options`` ``(B, C)`` from ``cell`` ``(B,)`` whose target is nobody's goal, else the
     first free one; 0 if none is free."""
-    targets, on_grid = _neighbours(size, cell[:, None], options)
+    targets, on_grid = _neighbours(size, obstacles, cell[:, None], options)
     free = on_grid & (options > 0) & (_occupant(occupied, targets, on_grid) < 0)
     off_goals = (targets[:, :, None] != goal[:, None, :]).all(axis=2)
     score = np.where(free, 2 * options.shape[1] * off_goals - np.arange(options.shape[1]), -options.shape[1])
@@ -193,6 +226,7 @@ def _fallback_move(
 
 def _yield_scores(
     size: int,
+    obstacles: np.ndarray | None,
     occupied: np.ndarray,
     goal: np.ndarray,
     cells: np.ndarray,
@@ -207,7 +241,7 @@ def _yield_scores(
     one farther from the requester's goal, then parity order. ``score // (8 * size)`` is the level of the first two.
     """
     options = np.arange(1, 5)
-    targets, on_grid = _neighbours(size, cells[:, :, None], options)
+    targets, on_grid = _neighbours(size, obstacles, cells[:, :, None], options)
     flat_targets = targets.reshape(len(cells), -1)
     taken = _occupant(occupied, flat_targets, on_grid.reshape(len(cells), -1)).reshape(targets.shape) >= 0
     start, end = requester_cell[:, None, None], requester_goal[:, None, None]
@@ -226,6 +260,7 @@ def _yield_scores(
 
 def _wall_levels(
     size: int,
+    obstacles: np.ndarray | None,
     occupied: np.ndarray,
     goal: np.ndarray,
     parity: np.ndarray,
@@ -237,7 +272,7 @@ def _wall_levels(
     the requester's way (the best level of :func:`_yield_scores`); -1 where it is absent, off its goal or stuck."""
     rows = np.arange(len(walls))[:, None]
     cells = occupied[rows, walls]
-    scores = _yield_scores(size, occupied, goal, cells, parity[rows, walls], requester_cell, requester_goal)
+    scores = _yield_scores(size, obstacles, occupied, goal, cells, parity[rows, walls], requester_cell, requester_goal)
     parked = (walls >= 0) & (cells == goal[rows, walls])
     return np.where(parked, scores.max(axis=2) // (8 * size), -1)
 
@@ -247,21 +282,25 @@ def _best_wall(levels: np.ndarray) -> np.ndarray:
     return np.argmax(levels * levels.shape[1] - np.arange(levels.shape[1]), axis=1)
 
 
-def _blockers(size: int, occupied: np.ndarray, cell: np.ndarray, moves: np.ndarray) -> np.ndarray:
+def _blockers(
+    size: int, obstacles: np.ndarray | None, occupied: np.ndarray, cell: np.ndarray, moves: np.ndarray
+) -> np.ndarray:
     """Who stands on each target ``(B, C)`` of ``moves`` from ``cell``; -1 for a free target or an absent move.
 
     Callers index agent arrays with the result directly (-1 picks the last agent) and mask with ``>= 0``."""
-    targets, on_grid = _neighbours(size, cell[:, None], moves)
+    targets, on_grid = _neighbours(size, obstacles, cell[:, None], moves)
     return np.where(moves > 0, _occupant(occupied, targets, on_grid), -1)
 
 
-def oracle_actions(size: int, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
+def oracle_actions(size: int, pos: np.ndarray, goal: np.ndarray, obstacles: np.ndarray | None = None) -> np.ndarray:
     """The oracle's joint action in every world (see the module docstring for the rules).
 
     Args:
         size: side of the square grid.
         pos: integer cells ``(B, K)`` (or ``(K,)`` for one world), distinct within a world.
         goal: integer cells of the same shape, distinct within a world.
+        obstacles: optional bool obstacle maps ``(B, size²)`` (``(size²,)`` for one world): the oracle plans its
+            paths around them (shortest paths on the free cells take the place of the Manhattan moves).
 
     Returns:
         int64 actions of the same shape as ``pos``, in ``0..4``.
@@ -277,25 +316,27 @@ def oracle_actions(size: int, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
     if pos.ndim > 2:
         raise ValueError(f"pos must have shape (B, K) or (K,), got {pos.shape}")
     if pos.ndim == 1:
-        return oracle_actions(size, pos[None], goal[None])[0]
+        maps = None if obstacles is None else np.asarray(obstacles)[None]
+        return oracle_actions(size, pos[None], goal[None], maps)[0]
+    obstacles = _check_obstacles(size, obstacles, pos)
     num_worlds, num_agents = pos.shape
     world = np.arange(num_worlds)
     rows = world[:, None]
-    shortest, manhattan, walled = _improving_moves(size, pos, goal)
+    shortest, manhattan, walled = _improving_moves(size, obstacles, pos, goal)
     parity = (pos // size + pos % size + np.arange(num_agents)) % 2
     on_goal = pos == goal
 
     free_ahead = np.zeros_like(on_goal)
     free_side = np.zeros_like(on_goal)
     for agent in range(num_agents):
-        free_ahead[:, agent] = _first_free(size, pos, pos[:, agent], shortest[:, agent]) > 0
+        free_ahead[:, agent] = _first_free(size, obstacles, pos, pos[:, agent], shortest[:, agent]) > 0
         sides = _side_steps(shortest[:, agent, 0], parity[:, agent])[:, :2]
-        free_side[:, agent] = _first_free(size, pos, pos[:, agent], sides) > 0
+        free_side[:, agent] = _first_free(size, obstacles, pos, pos[:, agent], sides) > 0
 
     requests = np.full_like(pos, -1)
     for agent in range(num_agents):
-        walls = _blockers(size, pos, pos[:, agent], manhattan[:, agent])
-        levels = _wall_levels(size, pos, goal, parity, walls, pos[:, agent], goal[:, agent])
+        walls = _blockers(size, obstacles, pos, pos[:, agent], manhattan[:, agent])
+        levels = _wall_levels(size, obstacles, pos, goal, parity, walls, pos[:, agent], goal[:, agent])
         best = walls[world, _best_wall(levels)]
         asks = walled[:, agent] & (levels >= 0).any(axis=1) & (best < agent)
         requests[world[asks], best[asks]] = agent
@@ -304,31 +345,35 @@ def oracle_actions(size: int, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
     actions = np.zeros_like(pos)
     for agent in range(num_agents):
         cell = occupied[:, agent]
-        before = _blockers(size, pos, cell, manhattan[:, agent])
+        before = _blockers(size, obstacles, pos, cell, manhattan[:, agent])
         invited = np.where((before >= 0) & (requests[rows, before] == agent), manhattan[:, agent], 0)
-        ahead = _first_free(size, occupied, cell, np.concatenate([shortest[:, agent], invited], axis=1))
+        ahead = _first_free(size, obstacles, occupied, cell, np.concatenate([shortest[:, agent], invited], axis=1))
         fallback = _side_steps(shortest[:, agent, 0], parity[:, agent])
 
-        blockers = _blockers(size, occupied, cell, shortest[:, agent])
+        blockers = _blockers(size, obstacles, occupied, cell, shortest[:, agent])
         blocker_cells = occupied[rows, blockers]
         blocker_parked = (blockers >= 0) & (blocker_cells == goal[rows, blockers])
         later = blockers > agent
         leaving = later & ((requests[rows, blockers] >= 0) | (~blocker_parked & free_ahead[rows, blockers]))
-        blocker_targets = _neighbours(size, blocker_cells[:, :, None], shortest[rows, blockers])[0]
+        blocker_targets = _neighbours(size, obstacles, blocker_cells[:, :, None], shortest[rows, blockers])[0]
         head_on = later & ~blocker_parked & (blocker_targets == cell[:, None, None]).any(axis=2)
-        cornered = _first_free(size, occupied, cell, fallback[:, :2]) == 0
+        cornered = _first_free(size, obstacles, occupied, cell, fallback[:, :2]) == 0
         gives_way = head_on & free_side[rows, blockers] & cornered[:, None]
 
-        walls = _blockers(size, occupied, cell, manhattan[:, agent])
-        levels = _wall_levels(size, occupied, goal, parity, walls, cell, goal[:, agent])
+        walls = _blockers(size, obstacles, occupied, cell, manhattan[:, agent])
+        levels = _wall_levels(size, obstacles, occupied, goal, parity, walls, cell, goal[:, agent])
         asks = walled[:, agent, None] & (levels >= 0)
         waits = (leaving | gives_way | asks).any(axis=1)
-        step = np.where(ahead > 0, ahead, np.where(waits, 0, _fallback_move(size, occupied, goal, cell, fallback)))
-        step = np.where(walled[:, agent] & asks.any(axis=1), _first_free(size, occupied, cell, invited), step)
+        fallback_move = _fallback_move(size, obstacles, occupied, goal, cell, fallback)
+        step = np.where(ahead > 0, ahead, np.where(waits, 0, fallback_move))
+        invited_move = _first_free(size, obstacles, occupied, cell, invited)
+        step = np.where(walled[:, agent] & asks.any(axis=1), invited_move, step)
 
         requester = requests[:, agent]
         asker_cell, asker_goal = occupied[world, requester], goal[world, requester]
-        scores = _yield_scores(size, occupied, goal, cell[:, None], parity[:, agent, None], asker_cell, asker_goal)
+        scores = _yield_scores(
+            size, obstacles, occupied, goal, cell[:, None], parity[:, agent, None], asker_cell, asker_goal
+        )
         scores = scores[:, 0]
         yielding = np.where((requester >= 0) & (scores.max(axis=1) >= 0), scores.argmax(axis=1) + 1, 0)
         actions[:, agent] = np.where(on_goal[:, agent], yielding, step)
@@ -336,11 +381,21 @@ def oracle_actions(size: int, pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
         best = walls[world, _best_wall(levels)]
         registers = ~on_goal[:, agent] & (step == 0) & asks.any(axis=1) & (best > agent)
         requests[world[registers], best[registers]] = agent
-        occupied[:, agent] = _neighbours(size, cell, actions[:, agent])[0]
+        occupied[:, agent] = _neighbours(size, obstacles, cell, actions[:, agent])[0]
     return actions
 
 
-def resolve_moves(size: int, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
+def _check_obstacles(size: int, obstacles: np.ndarray | None, pos: np.ndarray) -> np.ndarray | None:
+    if obstacles is None:
+        return None
+    maps = np.asarray(obstacles)
+    if maps.dtype != bool or maps.shape != (pos.shape[0], size * size):
+        expected = (pos.shape[0], size * size)
+        raise ValueError(f"obstacles must be bool maps shaped {expected}, got {maps.dtype} {maps.shape}")
+    return maps
+
+
+def resolve_moves(size: int, pos: np.ndarray, actions: np.ndarray, obstacles: np.ndarray | None = None) -> np.ndarray:
     """Apply one joint action with the sequential move rules (agent order; off-grid or occupied targets block).
 
     Args:
@@ -366,10 +421,12 @@ def resolve_moves(size: int, pos: np.ndarray, actions: np.ndarray) -> np.ndarray
         raise ValueError(f"pos and actions must both have shape (B, K), got {pos.shape} and {actions.shape}")
     if ((actions < 0) | (actions > 4)).any():
         raise ValueError(f"actions must be in 0..4, got {actions[(actions < 0) | (actions > 4)][0]}")
-    return apply_moves(move_table(size), pos.astype(np.int64), actions)
+    return apply_moves(move_table(size), pos.astype(np.int64), actions, _check_obstacles(size, obstacles, pos))
 
 
-def run_oracle(size: int, pos: np.ndarray, goal: np.ndarray, max_cycles: int = 256) -> tuple[np.ndarray, np.ndarray]:
+def run_oracle(
+    size: int, pos: np.ndarray, goal: np.ndarray, max_cycles: int = 256, obstacles: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Play the oracle from given starts until every world terminates or ``max_cycles`` steps have passed.
 
     Args:
@@ -393,13 +450,15 @@ def run_oracle(size: int, pos: np.ndarray, goal: np.ndarray, max_cycles: int = 2
     if pos.ndim != 2:
         raise ValueError(f"pos must have shape (B, K), got {pos.shape}")
     max_cycles = check_int("max_cycles", max_cycles, minimum=1)
+    obstacles = _check_obstacles(size, obstacles, pos)
     done = (pos == goal).all(axis=1)
     lengths = np.where(done, 0, max_cycles).astype(np.int64)
     for step in range(1, max_cycles + 1):
         active = np.flatnonzero(~done)
         if active.size == 0:
             break
-        pos[active] = resolve_moves(size, pos[active], oracle_actions(size, pos[active], goal[active]))
+        maps = None if obstacles is None else obstacles[active]
+        pos[active] = resolve_moves(size, pos[active], oracle_actions(size, pos[active], goal[active], maps), maps)
         finished = active[(pos[active] == goal[active]).all(axis=1)]
         lengths[finished] = step
         done[finished] = True
@@ -462,10 +521,13 @@ def manhattan_lower_bound(size: int, pos: np.ndarray, goal: np.ndarray) -> np.nd
     return distance.max(axis=-1)
 
 
-def simulate_oracle(size: int, num_agents: int, episodes: int, seed: int, max_cycles: int = 256) -> np.ndarray:
+def simulate_oracle(
+    size: int, num_agents: int, episodes: int, seed: int, max_cycles: int = 256, obstacle_density: float = 0.0
+) -> np.ndarray:
     """Episode lengths of the oracle on random layouts, simulated here without the environment.
 
-    Layouts come from :func:`sample_layouts` with ``np.random.default_rng(seed)``.
+    Layouts come from :func:`sample_layouts` with ``np.random.default_rng(seed)``; with an ``obstacle_density`` from
+    :func:`commgrid.core.draw_layouts`, as the tasks draw them, and the oracle plans around the obstacles.
 
     Args:
         size: side of the square grid.
@@ -486,8 +548,16 @@ def simulate_oracle(size: int, num_agents: int, episodes: int, seed: int, max_cy
         >>> bool((lengths > 0).all() and (lengths < 256).all())
         True
     """
-    pos, goal = sample_layouts(size, num_agents, episodes, np.random.default_rng(seed))
-    return run_oracle(size, pos, goal, max_cycles)[0]
+    density = check_obstacle_density(obstacle_density)
+    if not density:
+        pos, goal = sample_layouts(size, num_agents, episodes, np.random.default_rng(seed))
+        return run_oracle(size, pos, goal, max_cycles)[0]
+    size = _check_size(size)
+    num_obstacles = round(density * size * size)
+    cells = draw_layouts(np.random.default_rng(seed), check_int("episodes", episodes, minimum=0), size,
+                         check_int("num_agents", num_agents, minimum=1), num_obstacles)
+    k = num_agents
+    return run_oracle(size, cells[:, :k], cells[:, k : 2 * k], max_cycles, obstacle_map(size, cells[:, 2 * k :]))[0]
 
 
 class OraclePolicy:

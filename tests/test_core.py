@@ -300,7 +300,7 @@ def test_a_world_pickled_between_single_world_steps_continues_identically(world_
 @pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
 @pytest.mark.parametrize(("size", "num_agents", "density"), [(10, 2, 0.2), (6, 3, 0.3), (20, 4, 0.1)])
 def test_obstacles_are_never_entered_and_the_map_is_connected_and_observed(world_class, size, num_agents, density):
-    from commgrid.core import free_cells_connected
+    from commgrid.core import free_cells_connected, well_formed
 
     world = world_class(32, size=size, num_agents=num_agents, max_cycles=15, obstacle_density=density)
     assert world.num_obstacles == round(density * size * size) and world.obstacle_planes == 1
@@ -309,7 +309,7 @@ def test_obstacles_are_never_entered_and_the_map_is_connected_and_observed(world
     blocked_by_obstacles = 0
     for _ in range(120):
         cells = world._obstacle_cells
-        assert free_cells_connected(size, cells).all()
+        assert free_cells_connected(size, cells).all() and well_formed(size, cells, world.goal).all()
         assert world.obstacles.sum(axis=1).tolist() == [world.num_obstacles] * 32
         assert not world.obstacles[np.arange(32)[:, None], world.pos].any()
         assert not world.obstacles[np.arange(32)[:, None], world.goal].any()

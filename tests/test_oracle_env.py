@@ -41,3 +41,28 @@ def test_oracle_through_the_parallel_env():
         assert all(terms.values())
         lengths.append(steps)
     assert 7.5 < np.mean(lengths) < 9.7  # 8.57 ± 0.07 over 2000 episodes; 200 here give a s.e. of about 0.23
+
+
+@pytest.mark.parametrize(("num_agents", "density"), [(2, 0.2), (3, 0.1), (4, 0.1)])
+def test_oracle_plans_around_obstacles_and_solves_every_episode(num_agents, density):
+    episodes, size = 300, 10
+    venv = GridVectorEnv(HiddenGoal, episodes, size=size, num_agents=num_agents, obstacle_density=density)
+    venv.reset(seed=1)
+    lengths = np.zeros(episodes, dtype=np.int64)
+    running = np.ones(episodes, dtype=bool)
+    for _ in range(256):
+        world = venv.world
+        actions = oracle_actions(size, world.pos, world.goal, world.obstacles)
+        targets = world.move_table[world.pos, actions]
+        assert not world.obstacles[np.arange(episodes)[:, None], targets].any()  # it never walks into an obstacle
+        *_, info = venv.step(actions)
+        if "final_index" in info:
+            first = info["final_index"][running[info["final_index"]]]
+            assert info["episode"]["success"][running[info["final_index"]]].all()
+            lengths[first] = info["episode"]["length"][running[info["final_index"]]]
+            running[first] = False
+        if not running.any():
+            break
+    assert not running.any()  # every episode solved
+    expected = simulate_oracle(size, num_agents, episodes, seed=1, obstacle_density=density)
+    np.testing.assert_array_equal(lengths, expected)
