@@ -1141,7 +1141,7 @@ def free_cells_connected(size: int, obstacles: np.ndarray) -> np.ndarray:
     A flood fill from one free cell, vectorised over worlds (at most size² rounds of four shifts).
 
     Example:
-        >>> free_cells_connected(3, np.array([[1, 4, 7], [0, 4, 8]])).tolist()  # a wall down the middle, a diagonal
+        >>> free_cells_connected(3, np.array([[1, 4, 7], [0, 1, 2]])).tolist()  # a wall down the middle, the top row
         [False, True]
     """
     w, cells = len(obstacles), size * size
