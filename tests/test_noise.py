@@ -405,12 +405,12 @@ def test_uniform_below_is_uniform_including_the_redrawn_values():
 
     rng = np.random.default_rng(12)
     small = uniform_below(10, 100_000, rng)
-    counts = np.bincount(small.astype(np.int64), minlength=10)
+    counts = np.bincount(small, minlength=10)
     chi2 = ((counts - 10_000) ** 2 / 10_000).sum()
     assert small.max() < 10 and abs(chi2 - 9) < 5 * np.sqrt(18)
     # a bound of 3 * 2**30 rejects a quarter of the raw draws: the thirds of the range stay equally likely
     large = uniform_below(3 << 30, 90_000, rng)
-    thirds = np.bincount((large >> np.uint64(30)).astype(np.int64), minlength=3)
+    thirds = np.bincount(large >> 30, minlength=3)
     assert large.max() < 3 << 30 and thirds.size == 3
     for count in thirds:
         assert_rate(count, 90_000, 1 / 3)

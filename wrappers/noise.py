@@ -74,26 +74,31 @@ def uniform_below(bound: int, size: int, rng: np.random.Generator) -> np.ndarray
     """``size`` independent uniform integers in ``[0, bound)`` (``bound`` < 2³²), exactly, from raw 32-bit draws.
 
     Lemire's multiply-shift: ``(u * bound) >> 32`` of a uniform 32-bit ``u``, redrawing the rare ``u`` whose low
-    product falls below ``2**32 mod bound`` (which would make some results more likely than others).
+    product falls below ``2**32 mod bound`` (which would make some results more likely than others). The result is
+    an ``intp`` array, the index type numpy gathers and scatters fastest with (uint64 indices are several times
+    slower).
 
     Example:
         >>> draws = uniform_below(10, 1000, np.random.default_rng(0))
-        >>> int(draws.min()), int(draws.max())
-        (0, 9)
+        >>> int(draws.min()), int(draws.max()), draws.dtype == np.intp
+        (0, 9, True)
     """
-    product = uniform_below_raw(size, rng) * np.uint64(bound)
-    threshold = (1 << 32) % bound
+    # below 2**31 the products fit in int64, so the whole draw stays in the index type
+    dtype = np.int64 if bound < 1 << 31 else np.uint64
+    low_bits, shift, scale = dtype(0xFFFFFFFF), dtype(32), dtype(bound)
+    product = uniform_below_raw(size, rng).astype(dtype) * scale
+    threshold = dtype((1 << 32) % bound)
     if threshold:
-        biased = np.flatnonzero((product & np.uint64(0xFFFFFFFF)) < np.uint64(threshold))
+        biased = np.flatnonzero((product & low_bits) < threshold)
         while biased.size:
-            product[biased] = uniform_below_raw(biased.size, rng) * np.uint64(bound)
-            biased = biased[(product[biased] & np.uint64(0xFFFFFFFF)) < np.uint64(threshold)]
-    return product >> np.uint64(32)
+            product[biased] = uniform_below_raw(biased.size, rng).astype(dtype) * scale
+            biased = biased[(product[biased] & low_bits) < threshold]
+    return (product >> shift).astype(np.intp, copy=False)
 
 
 def uniform_below_raw(size: int, rng: np.random.Generator) -> np.ndarray:
-    """``size`` uniform 32-bit integers as uint64 (the raw material of :func:`uniform_below`)."""
-    return rng.bit_generator.random_raw(-(-size // 2)).view(np.uint32)[:size].astype(np.uint64)
+    """``size`` uniform 32-bit integers (uint32 views of raw words: the raw material of :func:`uniform_below`)."""
+    return rng.bit_generator.random_raw(-(-size // 2)).view(np.uint32)[:size]
 
 
 SPARSE_LIMIT = 0.25
@@ -114,7 +119,7 @@ def poisson_points(size: int, p: float, rng: np.random.Generator) -> np.ndarray:
         0.1
     """
     if p == 0.0:
-        return np.zeros(0, dtype=np.uint64)
+        return np.zeros(0, dtype=np.intp)
     return uniform_below(size, int(rng.poisson(-size * np.log1p(-p))), rng)
 
 
