@@ -105,22 +105,26 @@ SPARSE_LIMIT = 0.25
 """Flip probabilities up to this are drawn as the positions that flip (:func:`poisson_hits`), larger ones densely."""
 
 
-def poisson_points(size: int, p: float, rng: np.random.Generator) -> np.ndarray:
+def poisson_points(size: int, p: float, rng: np.random.Generator, *more: float) -> np.ndarray | list[np.ndarray]:
     """The positions hit by a Poisson number of uniform points over ``size`` entries, such that each entry is hit
     (once or more) independently with probability exactly ``p`` in [0, 1).
 
     The number of points has mean ``-size · log(1 - p)``; an entry is missed by every point with probability
     ``exp(log(1 - p)) = 1 - p``, independently of every other entry (Poisson splitting). Positions may repeat. At
-    ``p = 0.1`` that is about 0.105 draws per entry instead of one per entry.
+    ``p = 0.1`` that is about 0.105 draws per entry instead of one per entry. With ``more`` probabilities it draws as
+    many independent processes (all counts first, then all positions in one draw) and returns their positions in a
+    list.
 
     Example:
         >>> hits = poisson_points(100_000, 0.1, np.random.default_rng(0))
         >>> round(np.unique(hits).size / 100_000, 2)
         0.1
     """
-    if p == 0.0:
-        return np.zeros(0, dtype=np.intp)
-    return uniform_below(size, int(rng.poisson(-size * np.log1p(-p))), rng)
+    counts = [int(rng.poisson(-size * np.log1p(-q))) if q > 0.0 else 0 for q in (p, *more)]
+    points = uniform_below(size, sum(counts), rng) if sum(counts) else np.zeros(0, dtype=np.intp)
+    if not more:
+        return points
+    return np.split(points, np.cumsum(counts)[:-1])
 
 
 def poisson_hits(mask: np.ndarray, p: float, rng: np.random.Generator) -> None:
@@ -304,11 +308,13 @@ class BitFlip(ChannelNoise):
             if_zero = self._if_zero.events(draws, rng)
             return if_zero, if_zero if self.symmetric else self._if_one.events(draws, rng)
         rarer = np.zeros(shape, dtype=bool)
-        rarer.reshape(-1)[poisson_points(rarer.size, self._rarer, rng)] = True
         if self.symmetric:
+            rarer.reshape(-1)[poisson_points(rarer.size, self._rarer, rng)] = True
             return rarer, rarer
+        rarer_points, extra_points = poisson_points(rarer.size, self._rarer, rng, self._extra)
+        rarer.reshape(-1)[rarer_points] = True
         commoner = rarer.copy()
-        commoner.reshape(-1)[poisson_points(rarer.size, self._extra, rng)] = True
+        commoner.reshape(-1)[extra_points] = True
         return (commoner, rarer) if self.p01 > self.p10 else (rarer, commoner)
 
     def received_once(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -318,9 +324,11 @@ class BitFlip(ChannelNoise):
         sent = bits.reshape(-1)
         received = bits.copy()
         flat = received.reshape(-1)
-        rarer = poisson_points(sent.size, self._rarer, rng)  # flips either kind of bit
-        if not self.symmetric:
-            extra = poisson_points(sent.size, self._extra, rng)  # flips only the kind with the larger probability
+        if self.symmetric:
+            rarer = poisson_points(sent.size, self._rarer, rng)
+        else:
+            # rarer flips either kind of bit, extra only the kind with the larger probability
+            rarer, extra = poisson_points(sent.size, self._rarer, rng, self._extra)
             extra_bits = sent[extra]
             flat[extra] = extra_bits ^ (extra_bits == self._commoner_kind)
         flat[rarer] = ~sent[rarer]
