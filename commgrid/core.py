@@ -1,16 +1,18 @@
-"""The batched grid world: positions, goals, sequential moves, rewards and termination for B worlds at once.
+"""The batched grid world: positions, goals, obstacles, sequential moves, rewards and termination for B worlds at once.
 
 Every task in commgrid is a :class:`GridWorld` subclass that adds its observation planes. The rules live here once, as
-vectorised numpy over the batch; the PettingZoo face (:mod:`commgrid.parallel`) is the B = 1 view and the batched face
-(:mod:`commgrid.vector`) the B = N view, so both run the same code.
+vectorised numpy over the batch; the batched face (:mod:`commgrid.vector`) steps B = N worlds with
+:meth:`GridWorld.step` and the PettingZoo face (:mod:`commgrid.parallel`) one world with :meth:`GridWorld.step_one`,
+which reads the same tables from scalar Python (numpy's per-call cost dominates at B = 1).
 
 Conventions: a cell is the flat index ``row * size + col``; actions are 0 stay, 1 north (row - 1), 2 east (col + 1),
 3 south (row + 1), 4 west (col - 1).
 
-Each rule is one vectorised function: :func:`apply_moves` for movement, :func:`step_rewards` for rewards. For speed
-they are also tabulated once per grid size and shared by every world: :func:`joint_moves` over every joint position
-and joint action (when that table is small), :func:`relative_rewards` over every offset from the goal. A step is then
-a handful of gathers instead of dozens of array operations. Tests hold the tabulated and the direct paths equal.
+Each rule is one vectorised function: :func:`apply_moves` for movement (a loop over the K agents, vectorised over
+worlds), :func:`step_rewards` for rewards. For speed they are also tabulated and shared by every world of a setting
+(:func:`_shared`): :func:`joint_moves` over every joint position and joint action (when that table is small and there
+are no obstacles), :func:`relative_rewards` over every offset from the goal. Tests hold every tabulated and scalar
+path equal to the direct one.
 """
 
 from __future__ import annotations
