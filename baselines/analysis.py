@@ -58,10 +58,12 @@ from wrappers.routing import route, sender_index
 from wrappers.vector import VectorCommChannel
 
 __all__ = [
+    "DecoderConfig",
     "Estimate",
     "MessageSamples",
     "ProtocolReport",
     "add_analyze_parser",
+    "analyze_samples",
     "collect_messages",
     "decoder_information",
     "entropy",
@@ -385,15 +387,22 @@ class _MessageView:
     """Reads one predict() call's messages: channel symbols per sender and decoded inputs per link."""
 
     def __init__(self, model: Any, num_agents: int, message_bits: int) -> None:
+        from baselines.codec import bits_per_symbol
+
         est = getattr(model, "estimator", None)
         self.model, self.est, self.k, self.bits = model, est, num_agents, message_bits
         if est is None:  # any other predictor: its message is its bits
-            self.name, self.levels, self.length, self.available = "bits", 2, message_bits, float(message_bits)
-        else:
-            self.name, self.length = est.name, est.message_length
-            analog = not est.uses_bit_channel
-            self.levels = None if analog else est.levels
-            self.available = math.inf if est.name == "real" else 0.0 if est.name == "none" else float(est.bits)
+            self.name, self.levels, self.width, self.available = "bits", 2, 1, float(message_bits)
+            return
+        self.name = est.name
+        if not est.uses_bit_channel:
+            self.levels, self.width = None, 0
+            self.available = math.inf if est.name == "real" else 0.0
+            return
+        # a channel symbol is an element's bits (one bit each for reinforce, whose bits are independent)
+        self.width = getattr(est, "symbol_bits", bits_per_symbol(est.levels))
+        self.levels = min(est.levels, 2**self.width)
+        self.available = float(est.bits)
 
     def read(self, message: np.ndarray, state: Any) -> tuple[np.ndarray, np.ndarray, Callable]:
         """(symbols (N, K, L), features (N, K, K-1, D), decode(received bits) -> (N, K, K-1, D))."""
@@ -405,29 +414,31 @@ class _MessageView:
             return message.astype(np.int64), route(message.astype(np.float32)), decode_bits
         from baselines.estimators import KeyContext
 
-        est, z = self.est, state.sent
+        est = self.est
+        # the context the message was encoded with: predict() returns the state of the next step
         ctx = KeyContext(self.model.key, state.episode, np.maximum(state.step - 1, 0), training=False)
-
-        def decode(bits: np.ndarray | None) -> np.ndarray:
-            received = None if bits is None else np.asarray(bits, dtype=bool).reshape(n, self.k, -1)
-            with torch.no_grad():
-                return est.decode(z, received, ctx).numpy().reshape(n, self.k, self.k - 1, -1)
-
         if not est.uses_bit_channel:
-            features = decode(None)
-            symbols = np.clip((z.numpy() * REAL_BINS).astype(np.int64), 0, REAL_BINS - 1)
+            with torch.no_grad():
+                features = est.decode(state.sent, None, ctx).numpy().reshape(n, self.k, self.k - 1, -1)
+            symbols = np.clip((state.sent.numpy() * REAL_BINS).astype(np.int64), 0, REAL_BINS - 1)
             if est.name == "none":
                 symbols = np.zeros_like(symbols)
             return symbols, features, lambda _bits: features
+
+        def decode(bits: np.ndarray) -> np.ndarray:
+            received = np.asarray(bits, dtype=bool).reshape(n, self.k, -1)
+            with torch.no_grad():
+                return est.decode_bits(received, ctx).numpy().reshape(n, self.k, self.k - 1, -1)
+
         sent = route(message).reshape(n, self.k, -1)
         return self._symbols(message, ctx), decode(sent), decode
 
     def _symbols(self, message: np.ndarray, ctx: Any) -> np.ndarray:
-        from baselines.codec import bits_per_symbol, bits_to_symbols, inverse_permutation
+        from baselines.codec import bits_to_symbols, inverse_permutation
 
         est = self.est
-        symbols = bits_to_symbols(message, bits_per_symbol(est.levels), est.message_length)
-        symbols = np.minimum(symbols, est.levels - 1)  # unused codes read as the top level, as the decoder does
+        symbols = bits_to_symbols(message, self.width, message.shape[-1] // self.width)
+        symbols = np.minimum(symbols, self.levels - 1)  # unused codes read as the top level, as the decoder does
         codec = getattr(est, "codec", None)
         if codec is not None and codec.encrypt:  # what the receiver reads with the key: the plain sector
             perm = ctx.key.permutation(ctx.episode, ctx.step, self.k, est.message_length, est.levels)
@@ -628,7 +639,8 @@ def analyze_samples(samples: MessageSamples, seed: int = 0, noisy: bool = False,
 
 
 def protocol_report(model: Predictor, env_id: str | VectorCommChannel, n_episodes: int = 500, seed: int = 0,
-                    n_envs: int = 32, deterministic: bool = False, **env_kwargs: Any) -> ProtocolReport:
+                    n_envs: int = 32, deterministic: bool = False, decoder: DecoderConfig | None = None,
+                    **env_kwargs: Any) -> ProtocolReport:
     """Run ``model`` for ``n_episodes`` episodes and estimate what its messages carry (see the module docstring).
 
     Args:
@@ -638,6 +650,7 @@ def protocol_report(model: Predictor, env_id: str | VectorCommChannel, n_episode
         seed: seeds the env, its channel and the decoders.
         n_envs: worlds run together.
         deterministic: act greedily.
+        decoder: the decoders' size and training (:class:`DecoderConfig`; smaller is faster and looser).
         **env_kwargs: the env's arguments (``message_bits`` must match the model's channel; ``noise`` applies).
 
     Returns:
@@ -655,7 +668,7 @@ def protocol_report(model: Predictor, env_id: str | VectorCommChannel, n_episode
     samples = collect_messages(model, env_id, n_episodes, seed, n_envs, deterministic, **env_kwargs)
     env = env_id if isinstance(env_id, VectorCommChannel) else None
     noise = env.noise if env is not None else _noise_of(env_id, env_kwargs)
-    return analyze_samples(samples, seed=seed, noisy=noise is not None)
+    return analyze_samples(samples, seed=seed, noisy=noise is not None, config=decoder)
 
 
 def _noise_of(env_id: str, env_kwargs: dict[str, Any]) -> Any:
