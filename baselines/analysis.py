@@ -28,10 +28,15 @@ units, so every standard error is over episodes):
   ``distinct_messages`` and ``samples`` to judge it, and the decoder does not have this problem.
 - the decoder bound: a small MLP trained on half of the episodes predicts the target from the receiver's decoded
   input (what its network is given, noise-free: the key's dither undone); on the other half
-  I ≥ CE(target | prior) − CE(target | decoder), cross-fitted both ways. Any decoder gives a lower bound (cross
-  entropy ≥ conditional entropy); the estimate falls short of the truth by the decoder's excess held-out loss
-  (O(parameters / samples) for a decoder that can represent the posterior), and an independent message gives
-  ≈ 0 (slightly negative). The standard error is over episodes of the paired per-sample gains.
+  I ≥ H(target) − CE(target | decoder), cross-fitted both ways, with H(target) the plug-in entropy of all samples
+  (biased low, so conservative). Any decoder gives a lower bound (cross entropy ≥ conditional entropy); the
+  estimate falls short of the truth by the decoder's excess held-out loss (O(parameters / samples) for a decoder
+  that can represent the posterior; what limits it is the number of episodes per target value, so a 100-cell goal
+  wants 1000 episodes), and an independent message gives ≈ 0 (slightly negative). The decoder's output is
+  calibrated on held-out training episodes (temperature, and a mix with the prior that caps the loss of a
+  confident mistake). The standard error is over episodes of the per-sample gains. ``bits_used``'s second term is
+  the difference of two held-out decoders (with and without the message, both given the target): not a strict
+  bound, off by the difference of their excess losses.
 
 ``commgrid analyze MODEL`` prints the report and writes a plot (:func:`add_analyze_parser`, :func:`run_analyze`).
 """
@@ -202,7 +207,10 @@ def _check_samples(values: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, 
 @dataclass(frozen=True)
 class DecoderConfig:
     """The decoder of :func:`decoder_information`: one hidden layer, full-batch Adam with weight decay, stopped early
-    at the lowest loss on ``validation_fraction`` of the training episodes (checked every ``check_every`` steps)."""
+    at the lowest loss on ``validation_fraction`` of the training episodes (checked every ``check_every`` steps).
+    At most ``max_samples`` messages, drawn uniformly, are decoded: the bound is their mean, an unbiased estimate of
+    the mean over all messages (what limits the decoder is the number of episodes per target value, not of
+    messages)."""
 
     hidden: int = 128
     steps: int = 400
@@ -210,6 +218,7 @@ class DecoderConfig:
     weight_decay: float = 1e-4
     check_every: int = 10
     validation_fraction: float = 0.2
+    max_samples: int = 12_000
 
 
 def _one_hot(values: np.ndarray) -> np.ndarray:
@@ -225,9 +234,12 @@ def _fit_log_likelihood(x_train: np.ndarray, y_train: np.ndarray, x_test: np.nda
     """Train the MLP decoder on (x_train, y_train); return log2 q(y | x) of every test sample.
 
     ``validation`` (bool per training sample) marks whole episodes kept out of the fit: the weights with the lowest
-    validation loss are kept (early stopping), so an uninformative input ends near the prior instead of overfitting.
+    validation loss are kept (early stopping), so an uninformative input ends near the prior instead of overfitting,
+    and the output's temperature and a mix with the prior are chosen on them too (:func:`_calibrate`).
     """
-    mean, scale = x_train.mean(0), x_train.std(0) + 1e-6
+    # standardise on the training half; a feature constant there (a cell never seen in training) is not amplified
+    mean, spread = x_train.mean(0), x_train.std(0)
+    scale = np.where(spread > 1e-3, spread, 1.0)
     x_all = torch.from_numpy(((x_train - mean) / scale).astype(np.float32))
     xs, xv = x_all[~validation], x_all[validation]
     xt = torch.from_numpy(((x_test - mean) / scale).astype(np.float32))
@@ -260,8 +272,33 @@ def _fit_log_likelihood(x_train: np.ndarray, y_train: np.ndarray, x_test: np.nda
     with torch.no_grad():
         for param, kept in zip(params, best_params):
             param.copy_(kept)
-        log_q = torch.log_softmax(logits(xt), dim=-1).gather(1, yt[:, None]).squeeze(1)
+        prior_log = torch.from_numpy(np.log(prior / prior.sum()).astype(np.float32))
+        temperature, mix = _calibrate(logits(xv), yv, prior_log) if len(yv) else (1.0, 0.0)
+        log_q = _calibrated_log_q(logits(xt), prior_log, temperature, mix).gather(1, yt[:, None]).squeeze(1)
     return log_q.numpy().astype(np.float64) / math.log(2)
+
+
+TEMPERATURES = (0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)
+PRIOR_MIXES = (0.0, 0.003, 0.01, 0.03, 0.1, 0.3)
+
+
+def _calibrated_log_q(logits: torch.Tensor, prior_log: torch.Tensor, temperature: float, mix: float) -> torch.Tensor:
+    """log((1 − mix)·softmax(logits / temperature) + mix·prior): still a distribution, so still a valid bound."""
+    log_q = torch.log_softmax(logits / temperature, dim=-1)
+    if mix == 0.0:
+        return log_q
+    return torch.logaddexp(log_q + math.log1p(-mix), prior_log + math.log(mix))
+
+
+def _calibrate(logits: torch.Tensor, y: torch.Tensor, prior_log: torch.Tensor) -> tuple[float, float]:
+    """The temperature and prior mix with the lowest validation loss: a decoder that is sharp and sometimes wrong
+    loses tens of bits on a few samples, and mixing in the prior caps that loss at log2 of the prior's odds."""
+    best = (math.inf, 1.0, 0.0)
+    for temperature in TEMPERATURES:
+        for mix in PRIOR_MIXES:
+            loss = float(-_calibrated_log_q(logits, prior_log, temperature, mix).gather(1, y[:, None]).mean())
+            best = min(best, (loss, temperature, mix))
+    return best[1], best[2]
 
 
 def _decoder_gains(features: np.ndarray, target: np.ndarray, groups: np.ndarray, condition: np.ndarray | None,
@@ -269,6 +306,8 @@ def _decoder_gains(features: np.ndarray, target: np.ndarray, groups: np.ndarray,
     """Per-sample held-out gain log2 q(y | m, c) − log2 q(y | c), cross-fitted over two halves of the episodes."""
     y = _codes(target)
     n_classes = int(y.max()) + 1
+    if condition is None and (np.asarray(features) == np.asarray(features)[:1]).all():
+        return np.zeros(len(y))  # a constant message carries nothing, exactly
     episodes = _codes(groups)
     rng = np.random.default_rng(seed)
     order = rng.permutation(int(episodes.max()) + 1)
@@ -288,14 +327,20 @@ def _decoder_gains(features: np.ndarray, target: np.ndarray, groups: np.ndarray,
             validation = validation_episode[episodes[train]]
             ll_message = _fit_log_likelihood(with_message[train], y[train], with_message[test], y[test], n_classes,
                                              generator, config, validation)
-            if cond is None:  # the baseline without the message is the training fold's prior
-                prior = np.bincount(y[train], minlength=n_classes) + 0.5
-                ll_base = np.log2(prior / prior.sum())[y[test]]
+            if cond is None:  # the baseline without the message: the prior of all samples (never above H(y))
+                ll_base = np.log2(np.bincount(y, minlength=n_classes) / len(y))[y[test]]
             else:
                 ll_base = _fit_log_likelihood(cond[train], y[train], cond[test], y[test], n_classes, generator,
                                               config, validation)
             gains[test] = ll_message - ll_base
     return gains
+
+
+def _subsample(n: int, seed: int, config: DecoderConfig) -> np.ndarray:
+    """Indices of at most ``config.max_samples`` of ``n`` samples, drawn uniformly without replacement, sorted."""
+    if n <= config.max_samples:
+        return np.arange(n)
+    return np.sort(np.random.default_rng([seed, 1]).choice(n, config.max_samples, replace=False))
 
 
 def _cluster_mean(values: np.ndarray, groups: np.ndarray) -> Estimate:
@@ -343,8 +388,11 @@ def decoder_information(features: np.ndarray, target: np.ndarray, groups: np.nda
     if condition is not None:
         condition, _ = _check_samples(condition, groups)
     check_seed("seed", seed)
-    gains = _decoder_gains(features, target, groups, condition, seed, config or DecoderConfig())
-    return _cluster_mean(gains, groups)
+    config = config or DecoderConfig()
+    keep = _subsample(len(target), seed, config)
+    gains = _decoder_gains(features[keep], target[keep], groups[keep],
+                           None if condition is None else condition[keep], seed, config)
+    return _cluster_mean(gains, groups[keep])
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -614,10 +662,12 @@ def analyze_samples(samples: MessageSamples, seed: int = 0, noisy: bool = False,
     config = config or DecoderConfig()
     groups, target = samples.episode, samples.target
     elements = range(samples.symbols.shape[1])
-    gains = _decoder_gains(samples.features, target, groups, None, seed, config)
-    position_gains = _decoder_gains(samples.features, samples.own_cell, groups, target, seed + 1, config)
+    keep = _subsample(len(target), seed, config)
+    gains = _decoder_gains(samples.features[keep], target[keep], groups[keep], None, seed, config)
+    position_gains = _decoder_gains(samples.features[keep], samples.own_cell[keep], groups[keep], target[keep],
+                                    seed ^ 1, config)
     mi: dict[str, Any] = {
-        "decoder": _cluster_mean(gains, groups),
+        "decoder": _cluster_mean(gains, groups[keep]),
         "per_element": [mutual_information(samples.symbols[:, i], target, groups) for i in elements],
         "message_plugin": mutual_information(samples.symbols, target, groups),
     }
@@ -634,7 +684,7 @@ def analyze_samples(samples: MessageSamples, seed: int = 0, noisy: bool = False,
         message_entropy_bits={"per_element": [entropy(samples.symbols[:, i], groups) for i in elements],
                               "per_message": entropy(samples.symbols, groups)},
         mutual_information_bits=mi,
-        bits_used=_cluster_mean(gains + position_gains, groups),
+        bits_used=_cluster_mean(gains + position_gains, groups[keep]),
     )
 
 

@@ -102,9 +102,34 @@ def _write(path: Path, text: str) -> None:
     print(f"wrote {path}")
 
 
-def sweep(episodes: int) -> None:
+def _swept(name: str, model, noises, episodes: int, force: bool):
+    """The model's sweep, from ``sweep_<name>.json`` when it was already run with as many episodes."""
+    import json
+
+    import numpy as np
+
+    from baselines.evaluation import EvaluationResult, SweepPoint, noise_sweep
+
+    cache = RESULTS / f"sweep_{name}.json"
+    if cache.exists() and not force:
+        saved = json.loads(cache.read_text())
+        if saved["episodes"] == episodes and len(saved["points"]) == len(noises):
+            return [SweepPoint(noise, EvaluationResult(np.array(p["lengths"]), np.array(p["rewards"]),
+                                                       np.array(p["successes"], dtype=bool)))
+                    for noise, p in zip(noises, saved["points"])]
+    start = time.perf_counter()
+    points = noise_sweep(model, CLEAN, noises, n_episodes=episodes, seed=EVAL_SEED,
+                         message_bits=model.env.message_bits)
+    print(f"{name}: swept in {time.perf_counter() - start:.0f} s", flush=True)
+    _write(cache, json.dumps({"episodes": episodes, "points": [
+        {"channel": p.label, "lengths": p.result.lengths.tolist(), "rewards": p.result.rewards.tolist(),
+         "successes": p.result.successes.tolist()} for p in points]}) + "\n")
+    return points
+
+
+def sweep(episodes: int, force: bool = False) -> None:
     """Every model of :data:`SWEEP_MODELS` over the symmetric flips and the paper's asymmetric channel."""
-    from baselines.evaluation import noise_sweep, plot_sweep
+    from baselines.evaluation import plot_sweep
     from commgrid.oracle import simulate_oracle
     from wrappers import BitFlip
 
@@ -116,10 +141,7 @@ def sweep(episodes: int) -> None:
         if model is None:
             print(f"{name}: no model, skipped")
             continue
-        start = time.perf_counter()
-        points = noise_sweep(model, CLEAN, noises, n_episodes=episodes, seed=EVAL_SEED,
-                             message_bits=model.env.message_bits)
-        print(f"{name}: swept in {time.perf_counter() - start:.0f} s", flush=True)
+        points = _swept(name, model, noises, episodes, force)
         curves[label] = points[: len(SWEEP)]
         rows.append([label] + [f"{p.result.mean_length:.1f} ± {p.result.se_length:.1f} ({p.result.success_rate:.0%})"
                                for p in points])
@@ -133,14 +155,21 @@ def sweep(episodes: int) -> None:
     print(table)
 
 
-def _report_row(label: str, report, length: float | None) -> str:
-    mi, h = report.mutual_information_bits, report.message_entropy_bits
-    available = "∞" if report.bits_available == float("inf") else f"{report.bits_available:g}"
-    fraction = f"{report.fraction_used:.0%}" if 0 < report.bits_available < float("inf") else "–"
+def _estimate(entry: dict) -> str:
+    return f"{entry['value']:.2f} ± {entry['se']:.2f}"
+
+
+def _report_row(label: str, report: dict) -> str:
+    """A table row from a report's ``as_dict()`` (plus ``mean_length``)."""
+    mi, h = report["mutual_information_bits"], report["message_entropy_bits"]
+    available = report["bits_available"]
+    finite = 0 < available < float("inf")
     received = mi.get("decoder_received")
-    return (f"| {label} | {'–' if length is None else f'{length:.1f}'} | {available} | {h['per_message']} | "
-            f"{sum(e.value for e in h['per_element']):.1f} | {mi['decoder']} | "
-            f"{'–' if received is None else received} | {mi['message_plugin']} | {report.bits_used} | {fraction} |")
+    return (f"| {label} | {report['mean_length']:.1f} | {'∞' if available == float('inf') else f'{available:g}'} | "
+            f"{_estimate(h['per_message'])} | {sum(e['value'] for e in h['per_element']):.1f} | "
+            f"{_estimate(mi['decoder'])} | {'–' if received is None else _estimate(received)} | "
+            f"{_estimate(mi['message_plugin'])} | {_estimate(report['bits_used'])} | "
+            f"{format(report['fraction_used'], '.0%') if finite else '–'} |")
 
 
 REPORT_HEADER = ("| model | mean length | bits available | H(message) | Σ H(element) | I(goal; message) decoder | "
@@ -148,33 +177,44 @@ REPORT_HEADER = ("| model | mean length | bits available | H(message) | Σ H(ele
                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
 
 
-def reports(episodes: int) -> None:
-    """Protocol reports of the figure-5 models and of figure 7's message length × levels."""
+def _reported(name: str, env_id: str, episodes: int, force: bool) -> dict | None:
+    """The model's protocol report as plain values, from ``report_<name>.json`` when it was already run."""
     import json
 
     from baselines import evaluate
     from baselines.analysis import plot_protocol_report, protocol_report
 
-    everything = {}
+    cache = RESULTS / f"report_{name}.json"
+    if cache.exists() and not force:
+        saved = json.loads(cache.read_text())
+        if saved["episodes_requested"] == episodes:
+            return saved
+    model = _load(name)
+    if model is None:
+        print(f"{name}: no model, skipped")
+        return None
+    start = time.perf_counter()
+    bits = model.env.message_bits
+    report = protocol_report(model, env_id, n_episodes=episodes, seed=EVAL_SEED, message_bits=bits)
+    length = evaluate(model, env_id, n_episodes=episodes, seed=EVAL_SEED, message_bits=bits).mean_length
+    print(f"{name}: reported in {time.perf_counter() - start:.0f} s\n{report.format()}", flush=True)
+    plot_protocol_report(report, RESULTS / f"protocol_{name}.png", title=f"{name} on {env_id}")
+    saved = {"env_id": env_id, "episodes_requested": episodes, "mean_length": length, **report.as_dict()}
+    _write(cache, json.dumps(saved, indent=1) + "\n")
+    return saved
+
+
+def reports(episodes: int, force: bool = False) -> None:
+    """Protocol reports of the figure-5 models and of figure 7's message length × levels."""
     for title, models in (("protocols", {name: (name, env) for name, env in REPORT_MODELS.items()}),
                           ("figure7", {label: (name, CLEAN) for label, name in FIGURE7.items()})):
         rows = []
         for label, (name, env_id) in models.items():
-            model = _load(name)
-            if model is None:
-                print(f"{name}: no model, skipped")
-                continue
-            start = time.perf_counter()
-            bits = model.env.message_bits
-            report = protocol_report(model, env_id, n_episodes=episodes, seed=EVAL_SEED, message_bits=bits)
-            length = evaluate(model, env_id, n_episodes=episodes, seed=EVAL_SEED, message_bits=bits).mean_length
-            print(f"{name}: reported in {time.perf_counter() - start:.0f} s\n{report.format()}", flush=True)
-            everything[name] = {"env_id": env_id, "mean_length": length, **report.as_dict()}
-            rows.append(_report_row(label, report, length))
-            plot_protocol_report(report, RESULTS / f"protocol_{name}.png", title=f"{name} on {env_id}")
+            report = _reported(name, env_id, episodes, force)
+            if report is not None:
+                rows.append(_report_row(label, report))
         _write(RESULTS / f"{title}.md", f"10×10 hidden goal, {episodes} episodes, seed {EVAL_SEED}; bits, ± standard "
                                         f"error over episodes\n\n{REPORT_HEADER}\n" + "\n".join(rows) + "\n")
-    _write(RESULTS / "protocols.json", json.dumps(everything, indent=1, default=float) + "\n")
 
 
 def main() -> None:
@@ -183,6 +223,9 @@ def main() -> None:
                         help="train these models (none named: every missing one), then stop")
     parser.add_argument("--stage", default="all", choices=("all", "sweep", "reports"), help="what to regenerate")
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes per model and channel")
+    parser.add_argument("--report-episodes", type=int, default=1000,
+                        help="episodes recorded per protocol report (the decoder wants ~10 per goal cell per half)")
+    parser.add_argument("--force", action="store_true", help="re-run sweeps and reports saved as JSON")
     parser.add_argument("--convert", action="store_true", help="rewrite models saved by torch.save as checkpoints")
     args = parser.parse_args()
     if args.convert:
@@ -195,9 +238,9 @@ def main() -> None:
             train(name)
         return
     if args.stage in ("all", "sweep"):
-        sweep(args.episodes)
+        sweep(args.episodes, args.force)
     if args.stage in ("all", "reports"):
-        reports(args.episodes)
+        reports(args.report_episodes, args.force)
 
 
 if __name__ == "__main__":
