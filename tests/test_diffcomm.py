@@ -217,21 +217,82 @@ LEARN = {"n_envs": 32, "n_steps": 8, "learning_rate": 2e-3, "seed": 0, "env_kwar
 
 
 @pytest.fixture(scope="module")
-def trained_lengths():
-    lengths = {}
-    for estimator in ("none", "dither", "real"):
-        model = DiffComm("commgrid/HiddenGoalComm-v0", estimator=estimator, **LEARN).learn(100_000)
-        lengths[estimator] = evaluate(model, "commgrid/HiddenGoalComm-v0", n_episodes=256, seed=1,
-                                      message_bits=model.env.message_bits, **SMALL).lengths
-    return lengths
+def trained_models():
+    return {estimator: DiffComm("commgrid/HiddenGoalComm-v0", estimator=estimator, **LEARN).learn(100_000)
+            for estimator in ("none", "dither", "real")}
 
 
+@pytest.fixture(scope="module")
+def trained_lengths(trained_models):
+    return {estimator: evaluate(model, "commgrid/HiddenGoalComm-v0", n_episodes=256, seed=1,
+                                message_bits=model.env.message_bits, **SMALL).lengths
+            for estimator, model in trained_models.items()}
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("estimator", ["dither", "real"])
 def test_communication_beats_silence(trained_lengths, estimator):
     talk, silent = trained_lengths[estimator], trained_lengths["none"]
     standard_error = np.sqrt(talk.var() / len(talk) + silent.var() / len(silent))
     assert talk.mean() < 0.6 * silent.mean()
     assert silent.mean() - talk.mean() > 5 * standard_error
+
+
+def pettingzoo_episodes(model: DiffComm, env_id: str, n_episodes: int, seed: int, deterministic: bool = True,
+                        **env_kwargs) -> tuple[np.ndarray, np.ndarray]:
+    """(lengths, solved) of episodes played through ``pettingzoo.make("parallel", ...)`` with ``model.policy()``."""
+    pettingzoo = pytest.importorskip("pettingzoo")
+    env = pettingzoo.make("parallel", env_id, **env_kwargs)
+    policy = model.policy(deterministic=deterministic)
+    lengths, solved = [], []
+    for episode in range(n_episodes):
+        observations, _ = env.reset(seed=seed if episode == 0 else None)
+        policy.reset()
+        steps, terminated = 0, False
+        while env.agents:
+            observations, _, terminations, _, _ = env.step(policy.act(observations))
+            steps, terminated = steps + 1, any(terminations.values())
+        lengths.append(steps)
+        solved.append(terminated)
+    return np.array(lengths), np.array(solved)
+
+
+@pytest.mark.slow
+def test_a_trained_model_solves_episodes_in_a_pettingzoo_loop(trained_models):
+    lengths, solved = pettingzoo_episodes(trained_models["dither"], "commgrid/HiddenGoalComm-v0", 128, seed=3,
+                                          **SMALL)
+    silent_lengths, _ = pettingzoo_episodes(trained_models["none"], "commgrid/HiddenGoalComm-v0", 128, seed=3,
+                                            **SMALL)
+    assert solved.mean() > 0.8
+    assert lengths.mean() < 0.6 * silent_lengths.mean()
+
+
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_the_pettingzoo_policy_acts_as_predict_on_the_batched_face(deterministic):
+    """Same seed, same key counters, same channel noise: the PettingZoo loop replays the one-world batched run."""
+    kwargs = {"size": 3, "max_cycles": 6}
+    env_id = "commgrid/HiddenGoalNoisyComm-v0"
+    played, replayed = (small_model("noisy_dither", env_id, n_envs=2, env_kwargs=kwargs) for _ in range(2))
+    pettingzoo = pytest.importorskip("pettingzoo")
+    env = pettingzoo.make("parallel", env_id, **kwargs)
+    policy = played.policy(deterministic=deterministic)
+    loop_actions = []
+    for episode in range(4):
+        observations, _ = env.reset(seed=7 if episode == 0 else None)
+        policy.reset()
+        while env.agents:
+            actions = policy.act(observations)
+            loop_actions.append([(actions[a]["action"], actions[a]["message"].tolist()) for a in env.possible_agents])
+            observations, *_ = env.step(actions)
+    venv = commgrid.make_vector(env_id, 1, **kwargs)
+    obs, _ = venv.reset(seed=7)
+    state, start, batched_actions = None, np.array([True]), []
+    while len(batched_actions) < len(loop_actions):
+        act, state = replayed.predict(obs, state, start, deterministic=deterministic)
+        batched_actions.append([(act["action"][0, i], act["message"][0, i].tolist()) for i in range(2)])
+        obs, _, terminated, truncated, _ = venv.step(act["action"], act["message"])
+        start = terminated | truncated
+    assert loop_actions == batched_actions
 
 
 def test_logs_the_fixed_keys(tmp_path):
@@ -248,8 +309,8 @@ def test_logs_the_fixed_keys(tmp_path):
 # ---------------------------------------------------------------------------------------------------------------
 # reinforce: the paper's RCL in the same actor-critic
 # ---------------------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("entropy_coef", [0.0, 0.1])
-def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy_coef, monkeypatch):
+@pytest.mark.parametrize("entropy_coef, num_agents", [(0.0, 2), (0.1, 2), (0.0, 3)])
+def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy_coef, num_agents, monkeypatch):
     """∂loss/∂(message-head bias) = −Σ (b − p)·Σ_{j≠i} A_j(t+1) / (T·N·K) − c·Σ p(1−p)·log((1−p)/p) / (T·N·K)."""
     probabilities = []
     original_encode = ReinforceEstimator.encode
@@ -260,7 +321,8 @@ def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy
 
     monkeypatch.setattr(ReinforceEstimator, "encode", spy)
     model = small_model("reinforce", n_envs=3, n_steps=5, message_length=2, levels=4,
-                        estimator_kwargs={"entropy_coef": entropy_coef}, env_kwargs={"size": 3, "max_cycles": 3})
+                        estimator_kwargs={"entropy_coef": entropy_coef},
+                        env_kwargs={"size": 3, "max_cycles": 3, "num_agents": num_agents})
     rollout = model.collect_rollouts()
     assert rollout.dones.any()  # episode ends inside the rollout: their bits are never received
     loss, _ = model.loss(rollout)
@@ -389,6 +451,27 @@ def test_resume_with_an_episode_budget(tmp_path):
     interrupted.save(tmp_path / "model.pt")
     resumed = DiffComm.load(tmp_path / "model.pt").learn(total_episodes=40 - interrupted.num_episodes,
                                                          reset_num_timesteps=False)
+    assert same_run(uninterrupted, resumed)
+
+
+def test_a_run_killed_after_a_periodic_checkpoint_resumes_exactly(tmp_path):
+    from baselines.callbacks import PeriodicCheckpoint
+
+    uninterrupted = small_model().learn(total_episodes=40)
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_third_update(model):
+        if model.num_timesteps == 3 * 32:
+            raise Killed
+
+    with pytest.raises(Killed):
+        small_model().learn(total_episodes=40, callback=[PeriodicCheckpoint(tmp_path / "model.pt", 0),
+                                                         kill_after_third_update])
+    resumed = DiffComm.load(tmp_path / "model.pt")
+    assert resumed.num_timesteps == 3 * 32
+    resumed.learn(total_episodes=40 - resumed.num_episodes, reset_num_timesteps=False)
     assert same_run(uninterrupted, resumed)
 
 

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
+import base64
+import json
+import pathlib
+import pickle
+import random
+import zipfile
+
 import numpy as np
+import pettingzoo
 import pytest
 import torch as th
 from gymnasium import spaces
@@ -13,6 +21,7 @@ from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.utils import safe_mean
 
 import commgrid
+from baselines.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from baselines.rcl import (
     RCL,
     GridCommExtractor,
@@ -87,6 +96,7 @@ RUNS = [
 NOISE = {"HiddenGoalNoisyComm": (0.1, 0.05), "CoordinatedSearchNoisyComm": (0.02, 0.01)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("env_id", "algo", "recurrent"), RUNS)
 def test_trains_on_every_comm_id_and_logs_the_metrics(env_id, algo, recurrent):
     model = tiny_rcl(env_id, algo, recurrent)
@@ -149,6 +159,7 @@ def test_recurrent_predict_carries_the_lstm_state():
         model.predict(obs, state=state, episode_start=np.zeros(6, bool))
 
 
+@pytest.mark.slow
 def test_same_seed_same_parameters_and_actions():
     obs = comm_obs()
     runs = []
@@ -168,9 +179,9 @@ def test_save_load_round_trip(tmp_path, recurrent):
     env_id = "commgrid/CoordinatedSearchNoisyComm-v0"
     model = tiny_rcl(env_id, recurrent=recurrent)
     model.learn(256)
-    path = tmp_path / "rcl"
-    model.save(path)
-    loaded = RCL.load(tmp_path / "rcl.zip")
+    path = tmp_path / "rcl.pt"
+    assert model.save(path) == path
+    loaded = RCL.load(path)
     assert loaded.config == model.config
     assert loaded.env.num_worlds == 4 and repr(loaded.env.venv.noise) == "BitFlip(p01=0.02, p10=0.01)"
     saved, restored = parameters(model), parameters(loaded)
@@ -188,8 +199,8 @@ def test_a_model_trained_on_a_built_env_loads_without_one(tmp_path):
     venv = commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, **ENV_KWARGS)
     model = RCL(venv, seed=0, policy_kwargs=TINY, **{**ROLLOUT["ppo"], "batch_size": 64})
     model.learn(128)
-    model.save(tmp_path / "built")
-    loaded = RCL.load(tmp_path / "built.zip")
+    model.save(tmp_path / "built.pt")
+    loaded = RCL.load(tmp_path / "built.pt")
     assert loaded.env is None
     obs = comm_obs()
     np.testing.assert_array_equal(
@@ -197,11 +208,11 @@ def test_a_model_trained_on_a_built_env_loads_without_one(tmp_path):
     )
     with pytest.raises(ValueError, match="no env"):
         loaded.learn(64)
-    again = RCL.load(tmp_path / "built.zip", env=commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, **ENV_KWARGS))
+    again = RCL.load(tmp_path / "built.pt", env=commgrid.make_vector("commgrid/HiddenGoalComm-v0", 2, **ENV_KWARGS))
     again.learn(128)
     plain = PPO("MultiInputPolicy", CommVecEnv(venv), n_steps=8, batch_size=16, policy_kwargs={"net_arch": [8]})
     plain.save(tmp_path / "plain")
-    with pytest.raises(ValueError, match=r"not saved by RCL\.save"):
+    with pytest.raises(CheckpointError, match=r"plain\.zip: a zip archive \(stable-baselines3's format"):
         RCL.load(tmp_path / "plain.zip")
 
 
@@ -378,3 +389,418 @@ def test_counts_finished_episodes():
     stats = training_statistics(model)
     assert stats["episodes"] == model.num_episodes >= 100 // 5 * 4 // 4
     assert 1 <= stats["ep_len_mean"] <= 5
+
+
+# -- argument checks (wrappers._checks: name first, TypeError for types, ValueError for values) --------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"algo": 3}, TypeError, "algo"),
+        ({"n_envs": "3"}, TypeError, "n_envs"),
+        ({"n_envs": 2.0}, TypeError, "n_envs"),
+        ({"num_threads": True}, TypeError, "num_threads"),
+        ({"seed": 1.5}, TypeError, "seed"),
+        ({"seed": True}, TypeError, "seed"),
+        ({"seed": "3"}, TypeError, "seed"),
+        ({"seed": -1}, ValueError, "seed"),
+        ({"seed": 2**64}, ValueError, "seed"),
+        ({"ent_coef": -0.1}, ValueError, "ent_coef"),
+        ({"ent_coef": float("nan")}, ValueError, "ent_coef"),
+        ({"message_ent_coef": float("inf")}, ValueError, "message_ent_coef"),
+        ({"message_ent_coef": "0.1"}, TypeError, "message_ent_coef"),
+        ({"policy_kwargs": {"message_entropy_weight": 1.0}}, ValueError, "message_ent_coef"),
+    ],
+)
+def test_bad_values_are_refused_with_their_names(kwargs, error, match):
+    with pytest.raises(error, match=match):
+        RCL("commgrid/HiddenGoalComm-v0", n_envs=kwargs.pop("n_envs", 1), **kwargs)
+
+
+def test_bad_budgets_are_refused_with_their_names():
+    model = tiny_rcl(n_envs=1, batch_size=64)
+    with pytest.raises(TypeError, match="total_timesteps"):
+        model.learn(10.0)
+    with pytest.raises(ValueError, match="log_interval"):
+        model.learn(10, log_interval=0)
+
+
+def test_the_largest_seed_works():
+    model = tiny_rcl(n_envs=1, seed=2**64 - 1, batch_size=64)
+    model.learn(4)
+    assert model.num_timesteps == 4
+
+
+# -- entropy bonus: the move's and the bits' coefficients apart (issue 12.1) --------------------------------------
+
+
+def _evaluated_entropy(model):
+    """The entropy the policy hands the loss, and the move's and the bits' entropies, on a fresh batch."""
+    env = model.env
+    tensors, _ = model.policy.obs_to_tensor(env.reset())
+    actions = th.zeros(env.num_envs, env.action_space.nvec.size, dtype=th.long)
+    with th.no_grad():
+        _, _, entropy = model.policy.evaluate_actions(tensors, actions)
+    return entropy, model.policy.action_dist.group_entropies()
+
+
+@pytest.mark.parametrize(("ent_coef", "message_ent_coef"), [(0.01, 0.0), (0.0, 0.05), (0.02, 0.001)])
+def test_the_loss_entropy_weighs_the_move_and_the_bits_apart(ent_coef, message_ent_coef):
+    model = tiny_rcl(n_envs=2, ent_coef=ent_coef, message_ent_coef=message_ent_coef)
+    assert model.model.ent_coef == 1.0  # SB3 multiplies the policy's weighted entropy by 1
+    assert (model.config["ent_coef"], model.config["message_ent_coef"]) == (ent_coef, message_ent_coef)
+    entropy, (move, bits) = _evaluated_entropy(model)
+    assert bits.min() > 0.5 * 40 * np.log(2)  # an untrained policy: the bits are near fair coins
+    th.testing.assert_close(entropy, ent_coef * move + message_ent_coef * bits)
+
+
+def test_by_default_no_entropy_bonus_reaches_the_bits():
+    model = tiny_rcl(n_envs=2)
+    env = model.env
+    tensors, _ = model.policy.obs_to_tensor(env.reset())
+    actions = th.zeros(env.num_envs, env.action_space.nvec.size, dtype=th.long)
+    _, _, entropy = model.policy.evaluate_actions(tensors, actions)
+    model.policy.zero_grad()
+    entropy.sum().backward()
+    bit_logits = model.policy.action_net.weight.grad[5:]
+    move_logits = model.policy.action_net.weight.grad[:5]
+    assert bit_logits.abs().max() == 0 and move_logits.abs().max() > 0
+
+
+def test_no_comm_weighs_only_the_move():
+    model = tiny_rcl(n_envs=2, no_comm=True, message_ent_coef=0.5)
+    entropy, (move,) = _evaluated_entropy(model)
+    th.testing.assert_close(entropy, 0.01 * move)
+
+
+# -- budgets honoured exactly (issue 12.1) -------------------------------------------------------------------------
+
+
+class RolloutLengths(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.lengths = []
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.lengths.append(self.model.rollout_buffer.buffer_size)
+
+
+@pytest.mark.parametrize(("algo", "recurrent"), [("ppo", False), ("a2c", False), ("ppo", True)])
+def test_learn_trains_exactly_the_budget_with_a_short_last_rollout(algo, recurrent):
+    model = tiny_rcl("commgrid/CoordinatedSearchComm-v0", algo, recurrent)  # 4 worlds
+    n_steps = model.model.n_steps
+    lengths = RolloutLengths()
+    model.learn(4 * 5, callback=lengths)  # below one rollout: one rollout of 5 steps, not n_steps
+    assert model.num_timesteps == 20 and model.model.num_timesteps == 40
+    model.learn(4 * (n_steps + 3), callback=lengths)
+    assert model.num_timesteps == 20 + 4 * (n_steps + 3)
+    assert lengths.lengths == [5, n_steps, 3]
+    assert model.model._n_updates > 0
+
+
+def test_a_budget_below_a_step_of_every_world_is_carried_to_the_next_call():
+    model = tiny_rcl(n_envs=4)
+    assert model.learn(7).num_timesteps == 4  # 3 env-steps owed
+    assert model.learn(1).num_timesteps == 8
+    assert model.learn(2).num_timesteps == 8  # 2 owed, not yet a step of the 4 worlds
+    assert model.learn(2).num_timesteps == 12
+
+
+@pytest.mark.slow
+def test_chunked_budgets_add_up_exactly():
+    model = tiny_rcl(n_envs=16)
+    chunks = np.diff(np.ceil(2000 * np.arange(51) / 50)).astype(int)  # as Experiment splits 2000 in 50 points
+    for chunk in chunks:
+        model.learn(int(chunk))
+    assert chunks.sum() == 2000 and model.num_timesteps == 2000
+
+
+@pytest.mark.slow
+def test_an_rcl_experiment_trains_its_budget_exactly():
+    from baselines.experiment import Experiment
+
+    run = Experiment("rcl", "commgrid/HiddenGoalComm-v0", timesteps=2000, curve_points=5, env_kwargs=ENV_KWARGS,
+                     model_kwargs={"policy_kwargs": TINY})
+    curve = run.train()
+    assert run.model.num_timesteps == 2000  # 125 steps of 16 worlds; was 5 whole rollouts of 2048
+    assert [row["env_steps"] for row in curve] == [400, 800, 1200, 1600, 2000]
+
+
+# -- checkpoints that carry data, not code (issue 14.1) ------------------------------------------------------------
+
+
+class _Touch:
+    """A pickle payload that creates a file when unpickled (what a crafted SB3 zip can do to its loader)."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (pathlib.Path(self.path),))
+
+
+def _crafted_sb3_zip(path, marker):
+    payload = base64.b64encode(pickle.dumps(_Touch(marker))).decode()
+    data = {
+        "policy_class": {":type:": "<class 'type'>", ":serialized:": payload},
+        "rcl_config": {"algo": "ppo"},
+    }
+    with zipfile.ZipFile(path, "w") as archive:
+        archive.writestr("data", json.dumps(data))
+        archive.writestr("policy.pth", b"")
+        archive.writestr("_stable_baselines3_version", "2.9.2")
+    return payload
+
+
+def test_a_stable_baselines3_zip_with_a_pickled_payload_is_refused_unread(tmp_path):
+    control, marker = tmp_path / "control", tmp_path / "marker"
+    pickle.loads(base64.b64decode(_crafted_sb3_zip(tmp_path / "evil.zip", control)))
+    assert control.exists()  # the payload does run when unpickled
+    _crafted_sb3_zip(tmp_path / "evil.zip", marker)
+    with pytest.raises(CheckpointError, match=r"evil\.zip: a zip archive.*can run code"):
+        RCL.load(tmp_path / "evil.zip")
+    assert not marker.exists()
+
+
+@pytest.fixture(scope="module")
+def saved_rcl(tmp_path_factory):
+    model = tiny_rcl("commgrid/HiddenGoalNoisyComm-v0", n_envs=2, batch_size=64)
+    model.learn(64)
+    path = tmp_path_factory.mktemp("saved") / "rcl.pt"
+    model.save(path)
+    return model, path
+
+
+def _damaged(path, tmp_path, name, change):
+    data = bytearray(path.read_bytes())
+    target = tmp_path / name
+    target.write_bytes(bytes(change(data)))
+    return target
+
+
+def _flip(data, index):
+    data[index] ^= 0x01
+    return data
+
+
+@pytest.mark.parametrize(
+    ("name", "change", "match"),
+    [
+        ("flipped_payload.pt", lambda data: _flip(data, len(data) - 40), "checksum mismatch"),
+        ("flipped_header.pt", lambda data: _flip(data, 40), "damaged|checksum"),
+        ("truncated.pt", lambda data: data[: len(data) // 2], "truncated"),
+        ("empty.pt", lambda data: b"", "not a commgrid checkpoint"),
+        ("foreign.pt", lambda data: np.random.default_rng(0).bytes(4096), "not a commgrid checkpoint"),
+    ],
+)
+def test_damaged_truncated_and_foreign_files_are_refused_naming_the_file(saved_rcl, tmp_path, name, change, match):
+    _, path = saved_rcl
+    target = _damaged(path, tmp_path, name, change)
+    with pytest.raises(CheckpointError, match=match) as error:
+        RCL.load(target)
+    assert str(target) in str(error.value)
+
+
+def test_another_kind_or_meaningless_data_is_refused_naming_the_file(tmp_path):
+    other = save_checkpoint(tmp_path / "diffcomm.pt", "DiffComm", {"config": {}}, {})
+    with pytest.raises(CheckpointError, match=r"diffcomm\.pt: a 'DiffComm' checkpoint, expected a 'RCL' one"):
+        RCL.load(other)
+    empty = save_checkpoint(tmp_path / "empty_rcl.pt", "RCL", {"format": 1}, {})
+    with pytest.raises(CheckpointError, match=r"empty_rcl\.pt: not a loadable RCL checkpoint"):
+        RCL.load(empty)
+
+
+def test_classes_load_from_fixed_tables_only(saved_rcl, tmp_path):
+    _, path = saved_rcl
+    checkpoint = load_checkpoint(path, "RCL")
+    meta = json.loads(json.dumps(checkpoint.meta))
+    assert meta["policy_kwargs"]["features_extractor_class"] == {"class": "GridCommExtractor"}
+    meta["policy_kwargs"]["features_extractor_class"] = {"class": "os.system"}
+    forged = save_checkpoint(tmp_path / "forged.pt", "RCL", meta, checkpoint.tensors)
+    with pytest.raises(CheckpointError, match=r"forged\.pt: .*unknown class 'os\.system'"):
+        RCL.load(forged)
+
+
+def test_the_checkpoint_holds_weights_optimiser_counters_and_generators(saved_rcl):
+    model, path = saved_rcl
+    loaded = RCL.load(path)
+    assert loaded.num_timesteps == model.num_timesteps == 64
+    assert loaded.num_episodes == model.num_episodes and loaded.model._n_updates == model.model._n_updates
+    saved_state, restored_state = model.policy.optimizer.state_dict(), loaded.policy.optimizer.state_dict()
+    assert saved_state["param_groups"] == restored_state["param_groups"]
+    for index, moments in saved_state["state"].items():
+        for key, value in moments.items():
+            assert th.equal(value, restored_state["state"][index][key])
+    obs = comm_obs("commgrid/HiddenGoalNoisyComm-v0")
+    for _ in range(3):  # the sampled predictions continue the saved generator
+        expected, actual = model.predict(obs)[0], loaded.predict(obs)[0]
+        for key in expected:
+            np.testing.assert_array_equal(actual[key], expected[key])
+
+
+def test_settings_that_are_not_data_cannot_be_saved(tmp_path):
+    model = tiny_rcl(n_envs=1, batch_size=64, learning_rate=lambda progress: 1e-3 * progress)
+    with pytest.raises(TypeError, match="learning_rate"):
+        model.save(tmp_path / "schedule.pt")
+    assert not (tmp_path / "schedule.pt").exists()
+
+
+def test_a_model_loads_onto_another_number_of_worlds_but_not_another_env(saved_rcl):
+    _, path = saved_rcl
+    more = RCL.load(path, env=commgrid.make_vector("commgrid/HiddenGoalNoisyComm-v0", 3, **ENV_KWARGS))
+    assert more.env.num_worlds == 3
+    more.learn(6)
+    with pytest.raises(ValueError, match="env does not fit the model"):
+        RCL.load(path, env=commgrid.make_vector("commgrid/HiddenGoalNoisyComm-v0", 2, size=6))
+
+
+# -- no global generator touched; predict samples from its own (issue 14.5) ----------------------------------------
+
+
+def _global_generators():
+    numpy_state = np.random.get_state()
+    return random.getstate(), numpy_state[1].copy(), numpy_state[2:], th.get_rng_state().clone()
+
+
+def _assert_same_generators(before, after):
+    assert before[0] == after[0]
+    np.testing.assert_array_equal(before[1], after[1])
+    assert before[2] == after[2]
+    assert th.equal(before[3], after[3])
+
+
+def test_rcl_leaves_the_global_generators_as_they_were(tmp_path):
+    random.seed(11)
+    np.random.seed(11)
+    th.manual_seed(11)
+    before = _global_generators()
+    model = tiny_rcl(n_envs=2, seed=0, batch_size=64)
+    _assert_same_generators(before, _global_generators())
+    model.learn(64)
+    _assert_same_generators(before, _global_generators())
+    obs = comm_obs()
+    model.predict(obs)
+    model.predict(obs, deterministic=True)
+    model.save(tmp_path / "rcl.pt")
+    RCL.load(tmp_path / "rcl.pt").predict(obs)
+    _assert_same_generators(before, _global_generators())
+    unseeded = tiny_rcl(n_envs=2, seed=None, batch_size=64)
+    unseeded.learn(16)
+    _assert_same_generators(before, _global_generators())
+
+
+def test_the_global_generators_do_not_change_an_rcl():
+    obs = comm_obs()
+    runs = []
+    for global_seed in (1, 2):
+        random.seed(global_seed)
+        np.random.seed(global_seed)
+        th.manual_seed(global_seed)
+        model = tiny_rcl(n_envs=2, seed=5, batch_size=64)
+        th.manual_seed(global_seed + 10)
+        model.learn(64)
+        np.random.seed(global_seed + 20)
+        runs.append((parameters(model), [model.predict(obs)[0] for _ in range(3)]))
+    (first, first_actions), (second, second_actions) = runs
+    assert all(th.equal(first[name], second[name]) for name in first)
+    for a, b in zip(first_actions, second_actions, strict=True):
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_sampled_predictions_repeat_for_a_seed_and_are_samples():
+    obs = comm_obs(worlds=8)
+    first, second, other = (tiny_rcl(n_envs=2, seed=seed, batch_size=64) for seed in (7, 7, 8))
+    modes = first.predict(obs, deterministic=True)[0]["message"]
+    calls = [[model.predict(obs)[0]["message"] for _ in range(2)] for model in (first, second, other)]
+    for a, b in zip(calls[0], calls[1], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(calls[0][0], calls[0][1])  # the generator moves on
+    assert not np.array_equal(calls[0][0], calls[2][0])
+    assert 0.3 < np.mean(calls[0][0] != modes) < 0.7  # near-fair coins: samples, not the modes
+
+
+# -- a trained RCL in a PettingZoo loop (issue 15.5) ---------------------------------------------------------------
+
+
+def _parallel_episodes(policy, env, seeds):
+    trace = []
+    for seed in seeds:
+        observations, _ = env.reset(seed=seed)
+        policy.reset()
+        while env.agents:
+            actions = policy.act(observations)
+            assert set(actions) == set(env.agents)
+            for agent, action in actions.items():
+                assert env.action_space(agent).contains(action)
+            trace.append({agent: (action["action"], action["message"].copy()) for agent, action in actions.items()})
+            observations, *_ = env.step(actions)
+    return trace
+
+
+def _same_trace(first, second):
+    assert len(first) == len(second)
+    for a, b in zip(first, second, strict=True):
+        assert a.keys() == b.keys()
+        for agent in a:
+            assert a[agent][0] == b[agent][0]
+            np.testing.assert_array_equal(a[agent][1], b[agent][1])
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["mlp", "lstm"])
+def trained_for_parallel(request):
+    recurrent = request.param
+    kwargs = {"size": 3, "max_cycles": 12}
+    policy_kwargs = {**(TINY_LSTM if recurrent else TINY)}
+    model = RCL("commgrid/HiddenGoalComm-v0", recurrent=recurrent, n_envs=4, seed=0, env_kwargs=kwargs,
+                policy_kwargs=policy_kwargs, n_steps=16, batch_size=64, n_epochs=2)
+    model.learn(1024)
+    return model, kwargs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("deterministic", [True, False], ids=["mode", "sampled"])
+def test_a_trained_rcl_acts_in_a_pettingzoo_parallel_loop(trained_for_parallel, deterministic):
+    model, kwargs = trained_for_parallel
+    env = pettingzoo.make("parallel", "commgrid/HiddenGoalComm-v0", **kwargs)
+    traces = []
+    for _ in range(2):
+        policy = model.policy_for_parallel(env.possible_agents, deterministic=deterministic, seed=3)
+        traces.append(_parallel_episodes(policy, env, seeds=range(4)))
+    _same_trace(*traces)  # the same env seeds and policy seed: the same actions
+    assert len(traces[0]) >= 4
+
+
+@pytest.mark.slow
+def test_the_parallel_policy_acts_as_predict_on_the_batched_face(trained_for_parallel):
+    model, kwargs = trained_for_parallel
+    env = pettingzoo.make("parallel", "commgrid/HiddenGoalComm-v0", **kwargs)
+    observations, _ = env.reset(seed=0)
+    policy = model.policy_for_parallel(env.possible_agents)
+    policy.reset()
+    batch = {key: np.stack([observations[agent][key] for agent in env.possible_agents])[None]
+             for key in ("observation", "messages")}
+    expected, _ = model.predict(batch, episode_start=np.ones(1, bool), deterministic=True)
+    actions = policy.act(observations)
+    for i, agent in enumerate(env.possible_agents):
+        assert actions[agent]["action"] == expected["action"][0, i]
+        np.testing.assert_array_equal(actions[agent]["message"], expected["message"][0, i])
+
+
+def test_the_parallel_policy_refuses_what_does_not_fit():
+    model = tiny_rcl(n_envs=1, batch_size=64)
+    with pytest.raises(ValueError, match="2 distinct names"):
+        model.policy_for_parallel(["a", "a"])
+    policy = model.policy_for_parallel()
+    obs = {"observation": np.zeros((2, 5, 5), np.float32), "messages": np.zeros(40, np.int8)}
+    with pytest.raises(ValueError, match="unknown agents"):
+        policy.act({"agent_0": obs, "agent_7": obs})
+    with pytest.raises(ValueError, match="'observation' and 'messages'"):
+        policy.act({"agent_0": {"observation": obs["observation"]}})
+    with pytest.raises(TypeError, match="seed"):
+        policy.reset(seed=1.5)
+    assert set(policy.act({"agent_1": obs})) == {"agent_1"}  # an absent agent reads zeros, gets no action

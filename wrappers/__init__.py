@@ -1,9 +1,14 @@
-"""Message routing, channel noise models and PettingZoo channel wrappers (numpy, gymnasium, pettingzoo only)."""
+"""Message routing, channel noise models and PettingZoo channel wrappers (numpy, gymnasium, pettingzoo only).
+
+Part of the commgrid distribution (``import commgrid`` checks this line to tell it from PyPI's unrelated
+``wrappers``): __distribution__ = "commgrid"
+"""
 
 from wrappers.comm import CommChannel, NoisyChannel
 from wrappers.flatten import FlattenComm
 from wrappers.noise import BitFlip, ChannelNoise, Compose, DistanceBitFlip, DrawnAhead, GilbertElliott, MessageDrop
 from wrappers.routing import (
+    channel_generator,
     corrupt,
     corrupt_links,
     deliver,
@@ -17,6 +22,8 @@ from wrappers.routing import (
 )
 from wrappers.vector import VectorCommChannel
 
+__distribution__ = "commgrid"
+
 __all__ = [
     "BitFlip",
     "ChannelNoise",
@@ -29,6 +36,7 @@ __all__ = [
     "MessageDrop",
     "NoisyChannel",
     "VectorCommChannel",
+    "channel_generator",
     "corrupt",
     "corrupt_links",
     "deliver",
