@@ -11,14 +11,25 @@
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses
+import functools
+import inspect
+import itertools
 import json
 import sys
+import textwrap
 import time
+import typing
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 
 import commgrid
+
+T = TypeVar("T")
 
 ESTIMATORS = ("dither", "noisy_dither", "real", "none", "gumbel", "dru")
 
@@ -161,6 +172,88 @@ def cmd_bench(args: argparse.Namespace) -> int:
     model.learn(args.train_steps)
     print(f"{'DiffComm[dither] training':<49} {args.train_steps / (time.perf_counter() - start):>12,.0f} env-steps/s")
     return 0
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# the example scripts' arguments
+# ---------------------------------------------------------------------------------------------------------------
+def _field_help(cls: type) -> dict[str, str]:
+    """The docstring under each field of a dataclass (a string literal right after ``name: type = default``)."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError, SyntaxError):
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    helps = {}
+    for node, after in itertools.pairwise(body):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str)):
+            helps[node.target.id] = after.value.value.strip()
+    return helps
+
+
+def _script_int(text: str) -> int:
+    """An int, written plainly or in scientific notation when integral (``2.5e5``)."""
+    try:
+        value = float(text) if "e" in text.lower() else int(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from error
+    if isinstance(value, float) and not value.is_integer():
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
+    return int(value)
+
+
+def parse_script_args(cls: type[T], description: str | None = None, argv: list[str] | None = None) -> T:
+    """Parse the command line into the dataclass ``cls``: the one argument helper of the example scripts.
+
+    Every field becomes ``--field-name`` (underscores as dashes), typed by its annotation (``int`` also takes
+    ``2.5e5``; ``bool`` gives ``--x/--no-x``; ``list[...]`` takes several values; ``X | None`` takes ``none``), with
+    the field's docstring as its help and its default shown.
+
+    Args:
+        cls: a dataclass whose fields all have defaults.
+        description: the ``--help`` text (e.g. the script's docstring).
+        argv: the arguments (default ``sys.argv[1:]``).
+
+    Returns:
+        An instance of ``cls``.
+
+    Example:
+        >>> @dataclasses.dataclass
+        ... class Options:
+        ...     steps: int = 10
+        ...     names: list[str] = dataclasses.field(default_factory=list)
+        >>> parse_script_args(Options, argv=["--steps", "2e3", "--names", "a", "b"])
+        Options(steps=2000, names=['a', 'b'])
+    """
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"cls must be a dataclass, got {cls!r}")
+    parser = argparse.ArgumentParser(description=description,
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    hints, helps = typing.get_type_hints(cls), _field_help(cls)
+    for spec in dataclasses.fields(cls):
+        option, hint = f"--{spec.name.replace('_', '-')}", hints[spec.name]
+        default = spec.default if spec.default is not dataclasses.MISSING else spec.default_factory()
+        arguments = typing.get_args(hint)
+        optional = type(None) in arguments
+        if optional:
+            hint = next(a for a in arguments if a is not type(None))
+        many = typing.get_origin(hint) is list
+        element = typing.get_args(hint)[0] if many else hint
+        convert = _script_int if element is int else element
+        if optional:
+            convert = functools.partial(_none_or, convert)
+        kwargs: dict[str, Any] = {"default": default, "help": helps.get(spec.name, " ")}
+        if element is bool and not many:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        else:
+            kwargs.update(type=convert, nargs="*" if many else None)
+        parser.add_argument(option, dest=spec.name, **kwargs)
+    return cls(**vars(parser.parse_args(argv)))
+
+
+def _none_or(convert: Callable[[str], Any], text: str) -> Any:
+    return None if text.lower() == "none" else convert(text)
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -7,9 +7,12 @@ so every method is trained, recorded and evaluated the same way.
 from __future__ import annotations
 
 import csv
+import hashlib
+import json
 import math
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -17,10 +20,13 @@ import numpy as np
 
 from baselines.diffcomm import DiffComm
 from baselines.evaluation import EvaluationResult, evaluate
+from commgrid._io import atomic_open, atomic_write_text
 from wrappers import BitFlip, ChannelNoise, Compose, DistanceBitFlip, GilbertElliott, MessageDrop
+from wrappers._checks import check_choice, check_seed, positive_int
+from wrappers.noise import noise_to_config
 
-__all__ = ["CURVE_FIELDS", "Experiment", "load_model", "model_env", "parse_noise", "read_curve",
-           "training_statistics"]
+__all__ = ["CURVE_FIELDS", "Experiment", "ParentGone", "Run", "StopWhenFlat", "config_hash", "load_model", "model_env",
+           "parse_noise", "read_curve", "training_statistics"]
 
 CURVE_FIELDS = ("env_steps", "episodes", "wall_time", "ep_len_mean", "ep_rew_mean", "success_rate")
 METHODS = ("diffcomm", "rcl")
@@ -66,6 +72,38 @@ def parse_noise(spec: str | None) -> ChannelNoise | str | None:
     return models[0] if len(models) == 1 else Compose(*models)
 
 
+@dataclass(frozen=True)
+class StopWhenFlat:
+    """Stop an episode-budgeted run early once its learning curve has been flat for a while (issue 12.2's rule for
+    RCL: a curve flat over its last 5·10⁴ episodes may stop at 10⁵).
+
+    Args:
+        min_episodes: never stop before this many training episodes.
+        window: the curve is flat when no point of the last ``window`` episodes improves the mean episode length on
+            the point at the window's start by more than ``tolerance`` (relative).
+        tolerance: relative improvement that still counts as flat.
+    """
+
+    min_episodes: int = 100_000
+    window: int = 50_000
+    tolerance: float = 0.02
+
+    def is_flat(self, curve: list[dict[str, float]]) -> bool:
+        """Whether ``curve`` (rows with ``episodes`` and ``ep_len_mean``) is flat by this rule at its last point."""
+        if not curve or curve[-1]["episodes"] < self.min_episodes:
+            return False
+        start = curve[-1]["episodes"] - self.window
+        before = [row for row in curve if row["episodes"] <= start]
+        if not before or not math.isfinite(before[-1]["ep_len_mean"]):
+            return False
+        reference = before[-1]["ep_len_mean"]
+        inside = [row["ep_len_mean"] for row in curve if row["episodes"] > start and math.isfinite(row["ep_len_mean"])]
+        return bool(inside) and reference - min(inside) <= self.tolerance * reference
+
+    def describe(self) -> str:
+        return f"flat (within {self.tolerance:.0%}) over its last {self.window:,} episodes"
+
+
 @dataclass
 class Experiment:
     """A training run: method, env, channel, budget and seed, with a learning curve recorded as it trains.
@@ -73,8 +111,8 @@ class Experiment:
     Args:
         method: "diffcomm" (the differentiable trainer) or "rcl" (reinforced communication learning on SB3).
         env_id: a comm id, e.g. ``commgrid/HiddenGoalComm-v0``.
-        estimator: the diffcomm estimator ("dither", "noisy_dither", "real", "none", ...); for rcl, "none" means
-            the no-communication baseline and anything else RCL proper.
+        estimator: the diffcomm estimator ("dither", "noisy_dither", "real", "none", "reinforce", ...); for rcl,
+            "none" means the no-communication baseline and anything else RCL proper.
         message_length: L, message elements (diffcomm).
         levels: |M|, symbols per element (diffcomm).
         noise: noise spec for :func:`parse_noise`; "paper" keeps the id's.
@@ -84,6 +122,7 @@ class Experiment:
         seed: the run's seed.
         curve_points: how many points the learning curve records.
         model_kwargs: further arguments to the trainer (``n_envs``, ``learning_rate``, ``algo`` for rcl, ...).
+        stop_when_flat: with an episode budget, stop early when the curve is flat by this rule.
 
     Example:
         >>> run = Experiment("diffcomm", "commgrid/HiddenGoalComm-v0", timesteps=64, curve_points=2,
@@ -104,16 +143,36 @@ class Experiment:
     seed: int = 0
     curve_points: int = 50
     model_kwargs: dict = field(default_factory=dict)
+    stop_when_flat: StopWhenFlat | None = None
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        check_choice("method", self.method, METHODS)
         for name in ("timesteps", "curve_points") + (("episodes",) if self.episodes is not None else ()):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+            positive_int(name, getattr(self, name))
+        check_seed("seed", self.seed)
         self.model: Any = None
         self.curve: list[dict[str, float]] = []
+        self.env_steps = 0
+        self.train_seconds = 0.0
+        self.next_point = 1
+        self.stopped_early = False
+
+    # ------------------------------------------------------------------------------------------------ identity
+    def config(self) -> dict[str, Any]:
+        """Everything that defines the run except its budget, as plain JSON values."""
+        return {"method": self.method, "env_id": self.env_id, "estimator": self.estimator,
+                "message_length": self.message_length, "levels": self.levels, "noise": self.noise,
+                "env_kwargs": dict(self.env_kwargs), "seed": self.seed, "curve_points": self.curve_points,
+                "model_kwargs": dict(self.model_kwargs),
+                "stop_when_flat": None if self.stop_when_flat is None else asdict(self.stop_when_flat)}
+
+    def budget(self) -> dict[str, int]:
+        """The budget: ``{"episodes": N}`` or ``{"timesteps": N}``."""
+        return {"episodes": self.episodes} if self.episodes is not None else {"timesteps": self.timesteps}
+
+    def config_hash(self) -> str:
+        """A short digest of :meth:`config` and :meth:`budget`: two runs with equal hashes train the same way."""
+        return config_hash({**self.config(), "budget": self.budget()})
 
     def env_arguments(self) -> dict[str, Any]:
         """The env's keyword arguments, with the channel's noise resolved."""
@@ -123,6 +182,18 @@ class Experiment:
             kwargs["noise"] = noise
         return kwargs
 
+    def channel(self) -> dict[str, Any]:
+        """The channel the model trains on: bits per agent per step and the noise model (as plain values)."""
+        if self.model is None:
+            self.build()
+        env = self.model.env if isinstance(self.model, DiffComm) else None
+        if env is None:
+            noise = parse_noise(self.noise)
+            return {"message_bits": getattr(self.model, "message_bits", None),
+                    "noise": self.noise if noise == "paper" else noise_to_config(noise)}
+        return {"message_bits": int(env.message_bits), "noise": noise_to_config(env.noise)}
+
+    # ------------------------------------------------------------------------------------------------ training
     def build(self) -> Any:
         """Build the model (not trained)."""
         if self.method == "diffcomm":
@@ -136,70 +207,259 @@ class Experiment:
                              env_kwargs=self.env_arguments(), **self.model_kwargs)
         return self.model
 
-    def train(self, progress_bar: bool = False) -> list[dict[str, float]]:
-        """Train for the budget, recording :attr:`curve_points` evenly spaced points; returns the curve.
+    @property
+    def finished(self) -> bool:
+        """Whether the budget is spent (or the run stopped early)."""
+        return self.stopped_early or self.next_point > self.curve_points
+
+    def train(self, progress_bar: bool = False, on_chunk: Callable[[Experiment], None] | None = None,
+              ) -> list[dict[str, float]]:
+        """Train for the budget (or what is left of it), recording :attr:`curve_points` evenly spaced points.
 
         The budget is :attr:`episodes` finished training episodes when set, else :attr:`timesteps` env-steps. An
         episode budget is approached in chunks sized from the env-steps per episode so far (at least
         :data:`EPISODE_BUDGET_CHUNK`), so it is overshot by the episodes that end within the last chunk.
+
+        Args:
+            progress_bar: show a tqdm bar.
+            on_chunk: called as ``on_chunk(self)`` after every chunk of training (e.g. to checkpoint); the
+                experiment's :meth:`state` is then consistent with its model.
+
+        Returns:
+            The curve.
         """
         if self.model is None:
             self.build()
-        by_episodes = self.episodes is not None
-        budget = self.episodes if by_episodes else self.timesteps
-        start, done = time.perf_counter(), 0
+        budget = self.episodes if self.episodes is not None else self.timesteps
         bar = None
         if progress_bar:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=budget, unit="episode" if by_episodes else "step",
+            bar = tqdm(total=budget, initial=self._progress(), unit="episode" if self.episodes else "step",
                        desc=f"{self.method}[{self.estimator}] seed {self.seed}")
-        for point in range(1, self.curve_points + 1):
-            milestone = math.ceil(budget * point / self.curve_points)
-            before = self._progress(done)
-            while self._progress(done) < milestone:
-                step = self._steps_towards(milestone, done) if by_episodes else milestone - done
-                self._learn_more(step)
-                done += step
-            if bar is not None:
-                bar.update(self._progress(done) - before)
-            if not self.curve or self.curve[-1]["env_steps"] < done:
-                self.curve.append({"env_steps": done, "wall_time": time.perf_counter() - start,
+        while not self.finished:
+            milestone = math.ceil(budget * self.next_point / self.curve_points)
+            while self._progress() < milestone:
+                before, tick = self._progress(), time.perf_counter()
+                self._learn_more(self._steps_towards(milestone) if self.episodes is not None
+                                 else milestone - self.env_steps)
+                self.train_seconds += time.perf_counter() - tick
+                if bar is not None:
+                    bar.update(self._progress() - before)
+                if on_chunk is not None and self._progress() < milestone:
+                    on_chunk(self)
+            if not self.curve or self.curve[-1]["env_steps"] < self.env_steps:
+                self.curve.append({"env_steps": self.env_steps, "wall_time": self.train_seconds,
                                    **training_statistics(self.model)})
+            self.next_point += 1
+            if self.episodes is not None and self.stop_when_flat is not None:
+                self.stopped_early = self.stop_when_flat.is_flat(self.curve) and not self.finished
+            if on_chunk is not None:
+                on_chunk(self)
         if bar is not None:
             bar.close()
         return self.curve
 
-    def _steps_towards(self, milestone: int, done: int) -> int:
+    def _steps_towards(self, milestone: int) -> int:
         episodes = int(self.model.num_episodes)
         if episodes == 0:
             return EPISODE_BUDGET_CHUNK
-        return max(EPISODE_BUDGET_CHUNK, math.ceil((milestone - episodes) * done / episodes))
+        return max(EPISODE_BUDGET_CHUNK, math.ceil((milestone - episodes) * self.env_steps / episodes))
 
-    def _progress(self, env_steps: int) -> int:
-        return int(self.model.num_episodes) if self.episodes is not None else env_steps
+    def _progress(self) -> int:
+        return int(self.model.num_episodes) if self.episodes is not None else self.env_steps
 
     def _learn_more(self, timesteps: int) -> None:
         if isinstance(self.model, DiffComm):
             self.model.learn(timesteps, reset_num_timesteps=False)
+            self.env_steps = int(self.model.num_timesteps)
         else:
             self.model.learn(timesteps)
+            self.env_steps += timesteps
 
+    # ------------------------------------------------------------------------------------------------ state
+    def state(self) -> dict[str, Any]:
+        """The run's progress beside its model (JSON): curve so far, counters, time, next curve point."""
+        return {"curve": [dict(row) for row in self.curve], "env_steps": self.env_steps,
+                "train_seconds": self.train_seconds, "next_point": self.next_point,
+                "stopped_early": self.stopped_early}
+
+    def restore(self, model: Any, state: dict[str, Any]) -> None:
+        """Continue from a model and the :meth:`state` saved beside it."""
+        self.model = model
+        self.curve = [dict(row) for row in state["curve"]]
+        self.env_steps = int(state["env_steps"])
+        self.train_seconds = float(state["train_seconds"])
+        self.next_point = int(state["next_point"])
+        self.stopped_early = bool(state["stopped_early"])
+
+    # ------------------------------------------------------------------------------------------------ results
     def evaluate(self, n_episodes: int = 200, seed: int = 12345) -> EvaluationResult:
         """Evaluate the trained model decentralised on fresh episodes of the same env."""
         env_id, kwargs = model_env(self.model)
         return evaluate(self.model, env_id, n_episodes=n_episodes, seed=seed, **kwargs)
 
     def write_curve(self, path: str | Path) -> Path:
-        """Write the learning curve as CSV (columns :data:`CURVE_FIELDS`)."""
+        """Write the learning curve as CSV (columns :data:`CURVE_FIELDS`), atomically."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="") as handle:
+        with atomic_open(path, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=CURVE_FIELDS)
             writer.writeheader()
             for row in self.curve:
                 writer.writerow({key: row[key] for key in CURVE_FIELDS})
         return path
+
+
+class ParentGone(RuntimeError):
+    """The process that started a run has died: the run writes nothing more."""
+
+
+class Run:
+    """An :class:`Experiment` trained in a folder of its own: checkpointed every few minutes, resumed, summarised.
+
+    The folder holds ``curve.csv`` (the curve so far, rewritten at every checkpoint), ``checkpoint.json`` (the
+    experiment's progress, its config hash and budget, and the model file it goes with), that ``model-<n>.pt``, and
+    at the end ``summary.json``. Every file is written atomically; ``checkpoint.json`` is written after the model file
+    it names, so a kill at any moment leaves a consistent checkpoint. The run is :attr:`finished` only when
+    ``summary.json`` is whole, says ``"status": "finished"`` and records this experiment's config hash and budget; a
+    checkpoint of another config or budget is ignored (and replaced), so nothing old is taken for new.
+
+    Args:
+        experiment: the run to train.
+        folder: its folder.
+        eval_episodes: episodes of the final decentralised evaluation.
+        eval_seed: seed of those episodes.
+        checkpoint_seconds: training time between checkpoints.
+        alive: called before every write; when it returns False the run raises :class:`ParentGone` instead of
+            writing (a worker whose parent died must not write results).
+        extra: more fields for ``summary.json`` (a label, ...).
+    """
+
+    def __init__(self, experiment: Experiment, folder: str | Path, eval_episodes: int = 200, eval_seed: int = 12345,
+                 checkpoint_seconds: float = 180.0, alive: Callable[[], bool] | None = None,
+                 extra: dict[str, Any] | None = None) -> None:
+        self.experiment = experiment
+        self.folder = Path(folder)
+        self.eval_episodes = positive_int("eval_episodes", eval_episodes)
+        self.eval_seed = eval_seed
+        self.checkpoint_seconds = float(checkpoint_seconds)
+        self.alive = alive
+        self.extra = dict(extra or {})
+        self._last_checkpoint = 0.0
+
+    @property
+    def summary_path(self) -> Path:
+        return self.folder / "summary.json"
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.folder / "checkpoint.json"
+
+    def _matches(self, record: dict[str, Any]) -> bool:
+        experiment = self.experiment
+        return record.get("config_hash") == experiment.config_hash() and record.get("budget") == experiment.budget()
+
+    def finished_summary(self) -> dict[str, Any] | None:
+        """The summary on disk if it is whole and records this run finished with the same config and budget."""
+        summary = _read_json(self.summary_path)
+        if summary is None or summary.get("status") != "finished" or not self._matches(summary):
+            return None
+        return summary
+
+    @property
+    def finished(self) -> bool:
+        return self.finished_summary() is not None
+
+    def resume(self) -> bool:
+        """Load the last checkpoint of this config and budget into the experiment; False when there is none."""
+        record = _read_json(self.checkpoint_path)
+        if record is None or not self._matches(record):
+            return False
+        model = load_model(self.folder / record["model_file"])
+        self.experiment.restore(model, record["state"])
+        return True
+
+    def _check_alive(self) -> None:
+        if self.alive is not None and not self.alive():
+            raise ParentGone(f"{self.folder}: the parent process is gone; not writing")
+
+    def checkpoint(self, force: bool = False) -> None:
+        """Save the model, the curve so far and the progress (when :attr:`checkpoint_seconds` have passed)."""
+        experiment = self.experiment
+        if not force and experiment.train_seconds - self._last_checkpoint < self.checkpoint_seconds:
+            return
+        self._check_alive()
+        self._last_checkpoint = experiment.train_seconds
+        self.folder.mkdir(parents=True, exist_ok=True)
+        model_file = f"model-{experiment.env_steps}.pt"
+        experiment.model.save(self.folder / model_file)
+        experiment.write_curve(self.folder / "curve.csv")
+        record = {"config_hash": experiment.config_hash(), "budget": experiment.budget(),
+                  "config": experiment.config(), "model_file": model_file, "state": experiment.state(),
+                  **self.extra}
+        atomic_write_text(self.checkpoint_path, json.dumps(record, indent=1) + "\n")
+        for stale in self.folder.glob("model-*.pt"):
+            if stale.name != model_file:
+                stale.unlink(missing_ok=True)
+
+    def execute(self, progress_bar: bool = False) -> tuple[str, dict[str, Any]]:
+        """Train (resuming when a checkpoint of this run exists), evaluate and write the summary.
+
+        Returns:
+            ``(what, summary)``, ``what`` one of ``"kept"`` (already finished), ``"resumed"`` or ``"trained"``.
+        """
+        summary = self.finished_summary()
+        if summary is not None:
+            return "kept", summary
+        what = "resumed" if self.resume() else "trained"
+        self._check_alive()
+        self.folder.mkdir(parents=True, exist_ok=True)
+        # nothing of an older run (another config or budget) stays beside the new one
+        stale = [self.summary_path] + ([] if what == "resumed" else
+                                       [self.checkpoint_path, self.folder / "curve.csv",
+                                        *self.folder.glob("model-*.pt")])
+        for path in stale:
+            path.unlink(missing_ok=True)
+        self._last_checkpoint = self.experiment.train_seconds
+        self.experiment.train(progress_bar=progress_bar, on_chunk=lambda _: self.checkpoint())
+        self.checkpoint(force=True)
+        summary = self.summarise(self.experiment.evaluate(n_episodes=self.eval_episodes, seed=self.eval_seed))
+        self._check_alive()
+        atomic_write_text(self.summary_path, json.dumps(summary, indent=2) + "\n")
+        return what, summary
+
+    def summarise(self, result: EvaluationResult, status: str = "finished") -> dict[str, Any]:
+        """The summary's fields: identity, budget, what was trained, the channel, and the evaluation."""
+        experiment = self.experiment
+        last = experiment.curve[-1] if experiment.curve else {"episodes": 0}
+        return {**self.extra, "status": status, "config_hash": experiment.config_hash(),
+                "budget": experiment.budget(), "config": experiment.config(), "channel": experiment.channel(),
+                "env_id": experiment.env_id, "seed": experiment.seed,
+                "episodes_trained": int(last["episodes"]), "env_steps_trained": int(experiment.env_steps),
+                "train_seconds": round(experiment.train_seconds, 1),
+                "stopped_early": (experiment.stop_when_flat.describe() if experiment.stopped_early else None),
+                "eval_seed": self.eval_seed, **result.as_dict()}
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    """A JSON object from ``path``, or None when it is missing, truncated or not an object."""
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def config_hash(config: dict[str, Any]) -> str:
+    """16 hex digits of the SHA-256 of ``config`` as canonical JSON.
+
+    Example:
+        >>> config_hash({"b": 1, "a": [2]}) == config_hash({"a": [2], "b": 1})
+        True
+    """
+    canonical = json.dumps(config, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(canonical.encode()).hexdigest()[:16]
 
 
 def training_statistics(model: Any) -> dict[str, float]:

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from baselines.experiment import model_env, read_curve
+from commgrid._io import atomic_open
 
 __all__ = ["mean_curve", "plot_curves", "record_episode"]
 
@@ -17,8 +18,8 @@ def mean_curve(paths: Sequence[str | Path], x: str = "episodes", column: str = "
                points: int = 100) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and std over runs of ``column`` against ``x``, each run interpolated onto a common grid.
 
-    The grid spans the range every run covers (from the largest first x to the smallest last x), so no run is
-    extrapolated.
+    The grid runs from the largest first x to the largest last x; at every grid point the mean and std are over the
+    runs that reach it, so no run is extrapolated and a run still in progress only shortens nothing.
 
     Args:
         paths: curve CSVs of the runs (seeds) of one method.
@@ -34,10 +35,10 @@ def mean_curve(paths: Sequence[str | Path], x: str = "episodes", column: str = "
     valid = [(xs, ys) for xs, ys in valid if len(xs)]
     if not valid:
         raise ValueError(f"no finite {column!r} values in {list(map(str, paths))}")
-    low, high = max(xs[0] for xs, _ in valid), min(xs[-1] for xs, _ in valid)
+    low, high = max(xs[0] for xs, _ in valid), max(xs[-1] for xs, _ in valid)
     grid = np.linspace(low, high, points) if high > low else np.array([low])
-    values = np.stack([np.interp(grid, xs, ys) for xs, ys in valid])
-    return grid, values.mean(axis=0), values.std(axis=0)
+    values = np.stack([np.where(grid <= xs[-1], np.interp(grid, xs, ys), np.nan) for xs, ys in valid])
+    return grid, np.nanmean(values, axis=0), np.nanstd(values, axis=0)
 
 
 def plot_curves(
@@ -46,6 +47,7 @@ def plot_curves(
     x: str = "episodes",
     oracle_length: float | None = None,
     title: str = "",
+    references: Mapping[str, float] | None = None,
 ) -> Path:
     """Plot mean episode length (top) and mean episode reward (bottom) of every labelled group of runs.
 
@@ -55,6 +57,7 @@ def plot_curves(
         x: x axis column.
         oracle_length: draw the oracle's mean episode length as a dashed line.
         title: figure title.
+        references: more reference levels (label → mean episode length), each a dashed line of its own style.
 
     Returns:
         The written path.
@@ -68,10 +71,13 @@ def plot_curves(
     for label, paths in groups.items():
         for axis, column in ((length_axis, "ep_len_mean"), (reward_axis, "ep_rew_mean")):
             grid, mean, std = mean_curve(paths, x=x, column=column)
-            (line,) = axis.plot(grid, mean, label=f"{label} ({len(paths)} seeds)")
+            (line,) = axis.plot(grid, mean, label=f"{label} ({len(paths)} {'run' if len(paths) == 1 else 'runs'})")
             axis.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    levels = dict(references or {})
     if oracle_length is not None:
-        length_axis.axhline(oracle_length, color="black", linestyle="--", linewidth=1, label="oracle")
+        levels = {"oracle": oracle_length, **levels}
+    for (name, value), style in zip(levels.items(), ("--", ":", "-.", (0, (5, 5))), strict=False):
+        length_axis.axhline(value, color="black", linestyle=style, linewidth=1, label=f"{name}: {value:.1f}")
     length_axis.set_ylabel("mean episode length (lower is better)")
     reward_axis.set_ylabel("mean episode reward (higher is better)")
     reward_axis.set_xlabel({"episodes": "# episodes", "env_steps": "env-steps", "wall_time": "seconds"}[x])
@@ -83,7 +89,8 @@ def plot_curves(
     figure.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=120)
+    with atomic_open(out, "wb") as handle:
+        figure.savefig(handle, format="png", dpi=120)
     plt.close(figure)
     return out
 

@@ -1,174 +1,349 @@
-"""Reproduce the paper's figures 5–7: learning curves over seeds, plots laid out as the paper's, a results table.
+"""Reproduce the paper's figures 5–7 at the paper's budgets: learning curves over seeds, plots, results tables.
 
-    python examples/reproduce_paper.py --figure 5                       # path-finding, noise-free and noisy
-    python examples/reproduce_paper.py --figure 6                       # coordinated search
-    python examples/reproduce_paper.py --figure 7                       # message length × levels
-    python examples/reproduce_paper.py --figure 5 --timesteps 200000 --seeds 0   # a quick look
+    python examples/reproduce_paper.py --figures 5 7 6               # every run, in this order (resumable)
+    python examples/reproduce_paper.py --figures 5 --only RCL         # the curves whose label contains "RCL"
+    python examples/reproduce_paper.py --figures 5 --episodes 20000 --seeds 0 --out /tmp/quick   # a quick look
+    python examples/reproduce_paper.py --figures 5 6 7 --report-only  # redraw figures and tables from what exists
 
-Every run writes ``<out>/fig<N>/<method>/seed<k>/curve.csv`` and ``summary.json``; runs already on disk are kept,
-so a reproduction can be resumed or extended with more seeds. The figure is ``<out>/fig<N>.png`` and the table
-``<out>/fig<N>.md`` (final evaluation of every run: mean ± std over seeds).
+Budgets are in training episodes, as the paper's x-axes: 2.5·10⁵ (figure 5), 3·10⁵ (figure 6), 4·10⁵ (figure 7),
+3 seeds each. An RCL run whose curve is flat over its last 5·10⁴ episodes stops at 10⁵ episodes (issue 12.2); its
+summary and the table say so. RCL is DiffComm's ``reinforce`` estimator: the same actor-critic and optimiser as the
+differentiable curves, the message 40 Bernoulli bits trained by REINFORCE with the receiver's advantage.
+
+Every run lives in ``<out>/fig<N>/<method>/seed<k>/``: ``curve.csv`` (the curve so far), ``checkpoint.json`` and
+``model-<steps>.pt`` (written every ``--checkpoint-minutes`` of training, atomically) and, when it is done,
+``summary.json``. A killed run resumes from its last checkpoint; a run counts as done only when its summary records
+this configuration's hash and budget, so changing either retrains it. Several processes may work on the same figures
+at once: a run being trained holds a lock on its folder and the others skip it. A worker whose parent has died
+writes nothing more. The figure is ``<out>/fig<N>.png`` and the table ``<out>/fig<N>.md``; runs still in progress
+appear in both, marked as partial.
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
+import ctypes
+import fcntl
 import json
 import multiprocessing
-import time
+import os
+import signal
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from baselines.experiment import Experiment
+from baselines.cli import parse_script_args
+from baselines.experiment import Experiment, ParentGone, Run, StopWhenFlat, read_curve
 from baselines.plotting import plot_curves
+from commgrid._io import atomic_write_text
 from commgrid.oracle import simulate_oracle
+from commgrid.reference import search_reference
 
 
 @dataclass
 class Args:
-    figure: int = 5
-    """which figure: 5 (path-finding), 6 (search) or 7 (message length × levels)"""
-    timesteps: int = 1_500_000
-    """env-steps of training per run (the paper: 2.5e5-4e5 episodes, i.e. tens of millions of steps)"""
+    figures: list[int] = field(default_factory=lambda: [5])
+    """figures to reproduce, in this order: 5 (path-finding), 6 (search), 7 (message length × levels)"""
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
-    """seeds per method"""
-    workers: int = 2
-    """runs trained in parallel (one torch thread each)"""
+    """seeds per curve"""
+    episodes: int = 0
+    """training episodes per run (0: the paper's budget of each figure)"""
+    workers: int = 1
+    """runs trained at once by this process (one torch thread each)"""
     out: str = "examples/results"
     """results folder"""
-    eval_episodes: int = 200
-    """evaluation episodes per run at the end"""
+    eval_episodes: int = 500
+    """episodes of each run's final decentralised evaluation"""
     only: list[str] = field(default_factory=list)
-    """train only the methods whose label contains one of these words"""
-    rcl_algo: str = "a2c"
-    """RCL's SB3 learner: a2c (the paper's RCL used the same actor-critic as its method) or ppo"""
-    rcl_recurrent: bool = False
-    """RCL with sb3-contrib's RecurrentPPO (needs --rcl_algo ppo; about 300 env-steps/s here)"""
+    """train only the curves whose label contains one of these words"""
+    checkpoint_minutes: float = 3.0
+    """training minutes between checkpoints"""
+    report_only: bool = False
+    """train nothing: redraw the figures and tables from the runs on disk"""
+
+
+PAPER_EPISODES = {5: 250_000, 6: 300_000, 7: 400_000}
+"""The paper's x-axes: training episodes per run."""
+
+PATH = "commgrid/HiddenGoal{}-v0"
+SEARCH = "commgrid/CoordinatedSearch{}-v0"
+
+# chosen by measurement (README "Choosing the figure runs' configuration"): path-finding solves fastest with a GRU
+# actor, 64 worlds, lr 2e-3 and the original code's decay; search gets rollouts long enough to carry memory and talk
+PATH_CONFIG = {"n_envs": 64, "n_steps": 8, "recurrent": True, "learning_rate": 2e-3, "lr_decay": 5e-5}
+SEARCH_CONFIG = {"n_envs": 64, "n_steps": 32, "recurrent": True, "learning_rate": 2e-3, "lr_decay": 5e-5}
+RCL_STOP = StopWhenFlat(min_episodes=100_000, window=50_000)
 
 
 @dataclass(frozen=True)
 class Method:
-    """One curve of a figure."""
+    """One curve of a figure: a DiffComm estimator on an env, with its channel."""
 
     label: str
-    method: str
     estimator: str
     env_id: str
+    noise: str = "paper"
     message_length: int = 10
     levels: int = 16
 
     @property
     def slug(self) -> str:
-        return "".join(c if c.isalnum() else "-" for c in self.label.lower()).strip("-").replace("--", "-")
+        text = "".join(c if c.isalnum() else "-" for c in self.label.lower())
+        while "--" in text:
+            text = text.replace("--", "-")
+        return text.strip("-")
 
-
-PATH = "commgrid/HiddenGoal{}-v0"
-SEARCH = "commgrid/CoordinatedSearch{}-v0"
+    @property
+    def is_rcl(self) -> bool:
+        return self.estimator == "reinforce"
 
 
 def figure_methods(figure: int) -> list[Method]:
-    """The curves of a figure, labelled as in the paper."""
-    if figure in (5, 6):
-        env = PATH if figure == 5 else SEARCH
-        methods = [
-            Method("real-valued message", "diffcomm", "real", env.format("Comm")),
-            Method("diff discrete, noise-free (ours)", "diffcomm", "dither", env.format("Comm")),
-            Method("RCL, noise-free", "rcl", "rcl", env.format("Comm")),
-            Method("diff discrete, noisy (ours)", "diffcomm", "noisy_dither", env.format("NoisyComm")),
-            Method("RCL, noisy", "rcl", "rcl", env.format("NoisyComm")),
+    """The curves of a figure, labelled as in the paper, fastest first (the order they are trained in)."""
+    if figure == 5:
+        return [
+            Method("diff discrete, noise-free (ours)", "dither", PATH.format("Comm")),
+            Method("diff discrete, noisy (ours)", "noisy_dither", PATH.format("NoisyComm")),
+            Method("real-valued message", "real", PATH.format("Comm")),
+            Method("RCL, noise-free", "reinforce", PATH.format("Comm"), message_length=40, levels=2),
+            Method("RCL, noisy", "reinforce", PATH.format("NoisyComm"), message_length=40, levels=2),
         ]
-        if figure == 6:
-            methods.insert(3, Method("no comms", "diffcomm", "none", env.format("Comm")))
-        return methods
+    if figure == 6:
+        return [
+            Method("diff discrete, noise-free (ours)", "dither", SEARCH.format("Comm")),
+            Method("no comms", "none", SEARCH.format("Comm")),
+            Method("real-valued message", "real", SEARCH.format("Comm")),
+            Method("diff discrete, noisy 0.02/0.01 (ours, paper text)", "noisy_dither", SEARCH.format("NoisyComm"),
+                   "bitflip:0.02,0.01"),
+            Method("diff discrete, noisy 0.1/0.05 (ours, original code)", "noisy_dither", SEARCH.format("NoisyComm"),
+                   "bitflip:0.1,0.05"),
+            Method("RCL, noise-free", "reinforce", SEARCH.format("Comm"), message_length=40, levels=2),
+            Method("RCL, noisy 0.02/0.01", "reinforce", SEARCH.format("NoisyComm"), "bitflip:0.02,0.01",
+                   message_length=40, levels=2),
+        ]
     if figure == 7:
         shapes = [(10, 16), (10, 8), (10, 4), (10, 2), (5, 2), (2, 2)]
-        return [Method("length 10, real-valued", "diffcomm", "real", PATH.format("Comm"))] + [
-            Method(f"length {length}, {levels} intervals", "diffcomm", "dither", PATH.format("Comm"), length, levels)
-            for length, levels in shapes
-        ]
+        return [Method(f"length {length}, {levels} intervals", "dither", PATH.format("Comm"), "paper", length, levels)
+                for length, levels in shapes] + [Method("length 10, real-valued", "real", PATH.format("Comm"))]
     raise ValueError(f"figure must be 5, 6 or 7, got {figure!r}")
 
 
-def run_one(job: tuple[Method, int, Args]) -> str:
-    """Train and evaluate one (method, seed); write its curve and summary. Returns a one-line report."""
-    method, seed, args = job
-    folder = Path(args.out) / f"fig{args.figure}" / method.slug / f"seed{seed}"
-    if (folder / "summary.json").exists():
-        return f"kept   {method.label} seed {seed}"
-    experiment = Experiment(
-        method.method, method.env_id, estimator=method.estimator, message_length=method.message_length,
-        levels=method.levels, timesteps=args.timesteps, seed=seed, curve_points=60,
-        model_kwargs={} if method.method == "diffcomm" else {"algo": args.rcl_algo, "recurrent": args.rcl_recurrent},
-    )
-    start = time.perf_counter()
-    experiment.train()
-    seconds = time.perf_counter() - start
-    experiment.write_curve(folder / "curve.csv")
-    result = experiment.evaluate(n_episodes=args.eval_episodes)
-    summary = {"label": method.label, "seed": seed, "env_id": method.env_id, "timesteps": args.timesteps,
-               "train_seconds": seconds, "episodes_trained": experiment.curve[-1]["episodes"], **result.as_dict()}
-    (folder / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return f"done   {method.label} seed {seed}: length {result.mean_length:.1f} in {seconds:.0f} s"
+def experiment_for(figure: int, method: Method, seed: int, episodes: int) -> Experiment:
+    """The experiment of one (figure, curve, seed) at a budget of ``episodes``."""
+    return Experiment("diffcomm", method.env_id, estimator=method.estimator, message_length=method.message_length,
+                      levels=method.levels, noise=method.noise, episodes=episodes, seed=seed, curve_points=100,
+                      model_kwargs=dict(SEARCH_CONFIG if figure == 6 else PATH_CONFIG),
+                      stop_when_flat=RCL_STOP if method.is_rcl else None)
 
 
-def oracle_length(figure: int) -> float:
-    """Mean episode length of the shortest-path oracle on the figure's task (2000 episodes)."""
-    return float(simulate_oracle(10, 2, episodes=2000, seed=0).mean())
+def run_folder(args: Args, figure: int, method: Method, seed: int) -> Path:
+    return Path(args.out) / f"fig{figure}" / method.slug / f"seed{seed}"
 
 
-def spread(values: np.ndarray) -> str:
-    """``mean ± std`` of a column of per-seed values."""
-    return f"{values.mean():.1f} ± {values.std():.1f}"
+def budget(args: Args, figure: int) -> int:
+    return args.episodes or PAPER_EPISODES[figure]
 
 
-def write_table(args: Args, methods: list[Method], oracle: float) -> Path:
-    """Markdown table of the final evaluations: mean ± std over seeds."""
-    lines = ["| method | seeds | mean episode length | mean team reward | success | episodes trained | "
-             "train time (s) |", "|---|---|---|---|---|---|---|"]
-    for method in methods:
-        summaries = [json.loads(path.read_text()) for path in
-                     sorted((Path(args.out) / f"fig{args.figure}" / method.slug).glob("seed*/summary.json"))]
-        if not summaries:
+# ---------------------------------------------------------------------------------------------------------------
+# training
+# ---------------------------------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def folder_lock(folder: Path) -> Iterator[bool]:
+    """Hold an exclusive lock on ``folder`` (yields False when another process holds it); released on exit or
+    death."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def die_with_parent() -> None:
+    """Ask Linux to SIGTERM this process when its parent dies (prctl PR_SET_PDEATHSIG); elsewhere a no-op."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+
+
+def run_one(job: tuple[Args, int, Method, int, int]) -> str:
+    """Train (or resume) and evaluate one (figure, curve, seed); returns a one-line report."""
+    args, figure, method, seed, parent = job
+    if parent != os.getpid():  # a pool worker: stop with the parent, and never write once it is gone
+        die_with_parent()
+    folder = run_folder(args, figure, method, seed)
+    experiment = experiment_for(figure, method, seed, budget(args, figure))
+    run = Run(experiment, folder, eval_episodes=args.eval_episodes, checkpoint_seconds=60 * args.checkpoint_minutes,
+              alive=lambda: os.getppid() == parent or os.getpid() == parent,
+              extra={"label": method.label, "figure": figure, "paper_episodes": PAPER_EPISODES[figure]})
+    name = f"fig{figure} {method.label} seed {seed}"
+    if run.finished:
+        return f"kept     {name}"
+    with folder_lock(folder) as locked:
+        if not locked:
+            return f"skipped  {name} (another process is training it)"
+        try:
+            what, summary = run.execute()
+        except ParentGone:
+            return f"stopped  {name}: the parent process died"
+    early = f", stopped early: {summary['stopped_early']}" if summary["stopped_early"] else ""
+    return (f"{what:<8} {name}: length {summary['mean_length']:.1f}, success {summary['success_rate']:.0%} after "
+            f"{summary['episodes_trained']:,} episodes in {summary['train_seconds'] / 60:.1f} min{early}")
+
+
+def train(args: Args) -> None:
+    jobs = [(args, figure, method, seed, os.getpid()) for figure in args.figures for method in figure_methods(figure)
+            if not args.only or any(word in method.label for word in args.only) for seed in args.seeds]
+    print(f"{len(jobs)} runs, {args.workers} at a time, budgets "
+          + ", ".join(f"figure {f}: {budget(args, f):,} episodes" for f in args.figures), flush=True)
+    if args.workers == 1:
+        for job in jobs:
+            print(run_one(job), flush=True)
+        return
+    with multiprocessing.get_context("fork").Pool(args.workers, maxtasksperchild=1) as pool:
+        for report in pool.imap(run_one, jobs):
+            print(report, flush=True)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# figures and tables from what exists
+# ---------------------------------------------------------------------------------------------------------------
+@dataclass
+class RunRecord:
+    """One run on disk: its summary if finished with this configuration, else its progress so far."""
+
+    folder: Path
+    summary: dict | None
+    curve: Path | None
+    last: dict | None  # the last curve row of an unfinished run
+
+    @property
+    def finished(self) -> bool:
+        return self.summary is not None
+
+
+def collect(args: Args, figure: int, method: Method) -> list[RunRecord]:
+    """The runs of one curve on disk (every seed of ``args.seeds``) that have at least a curve."""
+    records = []
+    for seed in args.seeds:
+        folder = run_folder(args, figure, method, seed)
+        run = Run(experiment_for(figure, method, seed, budget(args, figure)), folder)
+        summary = run.finished_summary()
+        progress = _read_json(run.checkpoint_path)
+        current = progress is not None and progress.get("config_hash") == run.experiment.config_hash()
+        if summary is None and not current:
             continue
-        column = {key: np.array([s[key] for s in summaries]) for key in
-                  ("mean_length", "mean_reward", "success_rate", "episodes_trained", "train_seconds")}
-        cells = [method.label, str(len(summaries)), spread(column["mean_length"]), spread(column["mean_reward"]),
-                 f"{column['success_rate'].mean():.0%}", f"{column['episodes_trained'].mean():,.0f}",
-                 f"{column['train_seconds'].mean():.0f}"]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines.append(f"| oracle (shortest paths, centralised) | – | {oracle:.2f} | – | 100% | – | – |")
-    path = Path(args.out) / f"fig{args.figure}.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+        curve = folder / "curve.csv"
+        last = progress["state"]["curve"][-1] if summary is None and progress["state"]["curve"] else None
+        if summary is None and last is None:
+            continue
+        records.append(RunRecord(folder, summary, curve if curve.exists() else None, last))
+    return records
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        value = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def spread(values: list[float], digits: int = 1) -> str:
+    """``mean ± std`` over seeds (just the value for one seed)."""
+    array = np.asarray(values, dtype=float)
+    if len(array) == 1:
+        return f"{array[0]:.{digits}f}"
+    return f"{array.mean():.{digits}f} ± {array.std():.{digits}f}"
+
+
+def reference_levels(figure: int) -> dict[str, float]:
+    """The dashed lines of a figure: the shortest-path oracle (path-finding) or the hand-coded searchers."""
+    if figure == 6:
+        levels = search_reference(episodes=10_000, seed=0)
+        return {"hand-coded search, split and tell (perfect messages)": levels["split"].mean,
+                "hand-coded search, sweeping alone (no messages)": levels["sweep"].mean}
+    return {"oracle (shortest paths, centralised)": float(simulate_oracle(10, 2, episodes=10_000, seed=0).mean())}
+
+
+TABLE_HEAD = ("| method | seeds | mean episode length | mean team reward | success | episodes trained | "
+              "the paper's episodes | train time (min) |\n|---|---|---|---|---|---|---|---|")
+
+
+def table_rows(figure: int, method: Method, records: list[RunRecord]) -> list[str]:
+    """One row for the finished seeds (final evaluations) and one for the seeds in progress (training curve)."""
+    rows, paper = [], f"{PAPER_EPISODES[figure]:,}"
+    finished = [r.summary for r in records if r.finished]
+    if finished:
+        early = sum(bool(s["stopped_early"]) for s in finished)
+        note = f" (stopped early, flat: {early} of {len(finished)})" if early else ""
+        episodes = np.mean([s["episodes_trained"] for s in finished])
+        rows.append(f"| {method.label} | {len(finished)} | {spread([s['mean_length'] for s in finished])} | "
+                    f"{spread([s['mean_reward'] for s in finished])} | "
+                    f"{np.mean([s['success_rate'] for s in finished]):.0%} | {episodes:,.0f}{note} | {paper} | "
+                    f"{np.mean([s['train_seconds'] for s in finished]) / 60:.1f} |")
+    partial = [r.last for r in records if not r.finished]
+    if partial:
+        rows.append(f"| {method.label} — *in progress* | {len(partial)} | "
+                    f"*{spread([p['ep_len_mean'] for p in partial])}* (training) | "
+                    f"*{spread([p['ep_rew_mean'] for p in partial])}* | "
+                    f"*{np.mean([p['success_rate'] for p in partial]):.0%}* | "
+                    f"{np.mean([p['episodes'] for p in partial]):,.0f} so far | {paper} | "
+                    f"{np.mean([p['wall_time'] for p in partial]) / 60:.1f} so far |")
+    return rows
+
+
+def report(args: Args, figure: int) -> tuple[Path | None, Path]:
+    """Draw ``fig<N>.png`` and write ``fig<N>.md`` from the runs on disk; returns their paths."""
+    methods = figure_methods(figure)
+    references = reference_levels(figure)
+    lines = [TABLE_HEAD]
+    groups: dict[str, list[Path]] = {}
+    for method in methods:
+        records = collect(args, figure, method)
+        lines += table_rows(figure, method, records)
+        curves = [r.curve for r in records if r.curve is not None and _has_points(r.curve)]
+        if curves:
+            in_progress = sum(not r.finished for r in records if r.curve is not None)
+            label = method.label + (f" — partial, {in_progress} of {len(curves)} in progress" if in_progress else "")
+            groups[label] = curves
+    for name, value in references.items():
+        lines.append(f"| {name} | – | {value:.2f} | – | 100% | – | – | – |")
+    lines.append("")
+    lines.append("Finished runs: final decentralised evaluation on fresh episodes (mean ± std over seeds). Runs in "
+                 "progress (*italic*): the mean of their last 100 training episodes so far.")
+    table = Path(args.out) / f"fig{figure}.md"
+    table.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(table, "\n".join(lines) + "\n")
+    titles = {5: "Hidden-goal path-finding", 6: "Coordinated search", 7: "Message length × quantisation levels"}
+    figure_path = None
+    if groups:
+        figure_path = plot_curves(groups, Path(args.out) / f"fig{figure}.png", references=references,
+                                  title=f"{titles[figure]} ({budget(args, figure):,} episodes per run)")
+    return figure_path, table
+
+
+def _has_points(path: Path) -> bool:
+    try:
+        return len(read_curve(path)["episodes"]) > 0
+    except (OSError, ValueError):
+        return False
 
 
 def main(args: Args) -> None:
-    methods = [m for m in figure_methods(args.figure) if not args.only or any(w in m.label for w in args.only)]
-    jobs = [(method, seed, args) for method in methods for seed in args.seeds]
-    print(f"figure {args.figure}: {len(jobs)} runs of {args.timesteps:,} env-steps, {args.workers} at a time",
-          flush=True)
-    with multiprocessing.get_context("fork").Pool(args.workers) as pool:
-        for report in pool.imap_unordered(run_one, jobs):
-            print(report, flush=True)
-    everything = figure_methods(args.figure)
-    groups = {m.label: sorted((Path(args.out) / f"fig{args.figure}" / m.slug).glob("seed*/curve.csv"))
-              for m in everything}
-    oracle = oracle_length(args.figure)
-    titles = {5: "Hidden-goal path-finding", 6: "Coordinated search", 7: "Message length × quantisation levels"}
-    figure_path = plot_curves({k: v for k, v in groups.items() if v}, Path(args.out) / f"fig{args.figure}.png",
-                              oracle_length=oracle if args.figure != 6 else None, title=titles[args.figure])
-    print(f"wrote {figure_path} and {write_table(args, everything, oracle)}")
+    if not args.report_only:
+        train(args)
+    for figure in args.figures:
+        figure_path, table = report(args, figure)
+        print(f"figure {figure}: wrote {table}" + (f" and {figure_path}" if figure_path else ""), flush=True)
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    for name, default in vars(Args()).items():
-        if isinstance(default, bool):
-            parser.add_argument(f"--{name}", action="store_true")
-        elif isinstance(default, list):
-            parser.add_argument(f"--{name}", nargs="*", type=int if name == "seeds" else str, default=default)
-        else:
-            parser.add_argument(f"--{name}", type=type(default), default=default)
-    main(Args(**vars(parser.parse_args())))
+    main(parse_script_args(Args, __doc__.split("\n\n")[0], sys.argv[1:]))
