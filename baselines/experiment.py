@@ -10,7 +10,9 @@ import csv
 import hashlib
 import json
 import math
+import pickle
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.checkpoint import CheckpointError
 from baselines.diffcomm import DiffComm
 from baselines.evaluation import EvaluationResult, evaluate
 from commgrid._io import atomic_open, atomic_write_text
@@ -25,8 +28,22 @@ from wrappers import BitFlip, ChannelNoise, Compose, DistanceBitFlip, GilbertEll
 from wrappers._checks import check_choice, check_seed, positive_int
 from wrappers.noise import noise_to_config
 
-__all__ = ["CURVE_FIELDS", "Experiment", "ParentGone", "Run", "StopWhenFlat", "config_hash", "load_model", "model_env",
-           "parse_noise", "read_curve", "training_statistics"]
+__all__ = [
+    "CURVE_FIELDS",
+    "Experiment",
+    "Interrupted",
+    "ParentGone",
+    "Run",
+    "StopWhenFlat",
+    "config_hash",
+    "env_arguments",
+    "load_model",
+    "model_env",
+    "model_suffix",
+    "parse_noise",
+    "read_curve",
+    "training_statistics",
+]
 
 CURVE_FIELDS = ("env_steps", "episodes", "wall_time", "ep_len_mean", "ep_rew_mean", "success_rate")
 METHODS = ("diffcomm", "rcl")
@@ -156,8 +173,19 @@ class Experiment:
         self.train_seconds = 0.0
         self.next_point = 1
         self.stopped_early = False
+        self._should_stop: Callable[[], bool] | None = None
+        self._stop_requested = False
 
     # ------------------------------------------------------------------------------------------------ identity
+    @classmethod
+    def from_config(cls, config: dict[str, Any], budget: dict[str, int]) -> Experiment:
+        """Rebuild an experiment from its :meth:`config` and :meth:`budget` (e.g. read from a checkpoint)."""
+        config = dict(config)
+        stop = config.pop("stop_when_flat", None)
+        if set(budget) not in ({"episodes"}, {"timesteps"}):
+            raise ValueError(f"a budget is {{'episodes': N}} or {{'timesteps': N}}, got {budget!r}")
+        return cls(**config, **budget, stop_when_flat=None if stop is None else StopWhenFlat(**stop))
+
     def config(self) -> dict[str, Any]:
         """Everything that defines the run except its budget, as plain JSON values."""
         return {"method": self.method, "env_id": self.env_id, "estimator": self.estimator,
@@ -213,21 +241,28 @@ class Experiment:
         return self.stopped_early or self.next_point > self.curve_points
 
     def train(self, progress_bar: bool = False, on_chunk: Callable[[Experiment], None] | None = None,
-              ) -> list[dict[str, float]]:
+              should_stop: Callable[[], bool] | None = None) -> list[dict[str, float]]:
         """Train for the budget (or what is left of it), recording :attr:`curve_points` evenly spaced points.
 
-        The budget is :attr:`episodes` finished training episodes when set, else :attr:`timesteps` env-steps. An
-        episode budget is approached in chunks sized from the env-steps per episode so far (at least
-        :data:`EPISODE_BUDGET_CHUNK`), so it is overshot by the episodes that end within the last chunk.
+        The budget is :attr:`episodes` finished training episodes when set, else :attr:`timesteps` env-steps. DiffComm
+        trains to each curve point with ``learn(total_episodes=...)`` (overshooting by at most one rollout's
+        episodes); SB3's RCL approaches it in chunks of env-steps sized from the steps per episode so far (at least
+        :data:`EPISODE_BUDGET_CHUNK`).
 
         Args:
             progress_bar: show a tqdm bar.
             on_chunk: called as ``on_chunk(self)`` after every chunk of training (e.g. to checkpoint); the
                 experiment's :meth:`state` is then consistent with its model.
+            should_stop: polled after every update (DiffComm) or chunk; when it returns True training stops at once
+                with :class:`Interrupted`, the experiment's state consistent with its model.
 
         Returns:
             The curve.
+
+        Raises:
+            Interrupted: when ``should_stop`` asked to stop.
         """
+        self._should_stop, self._stop_requested = should_stop, False
         if self.model is None:
             self.build()
         budget = self.episodes if self.episodes is not None else self.timesteps
@@ -241,11 +276,12 @@ class Experiment:
             milestone = math.ceil(budget * self.next_point / self.curve_points)
             while self._progress() < milestone:
                 before, tick = self._progress(), time.perf_counter()
-                self._learn_more(self._steps_towards(milestone) if self.episodes is not None
-                                 else milestone - self.env_steps)
+                self._learn_more(milestone - before)
                 self.train_seconds += time.perf_counter() - tick
                 if bar is not None:
                     bar.update(self._progress() - before)
+                if self._stop_asked():
+                    raise Interrupted(f"stopped at {self.env_steps:,} env-steps")
                 if on_chunk is not None and self._progress() < milestone:
                     on_chunk(self)
             if not self.curve or self.curve[-1]["env_steps"] < self.env_steps:
@@ -260,22 +296,34 @@ class Experiment:
             bar.close()
         return self.curve
 
-    def _steps_towards(self, milestone: int) -> int:
-        episodes = int(self.model.num_episodes)
-        if episodes == 0:
-            return EPISODE_BUDGET_CHUNK
-        return max(EPISODE_BUDGET_CHUNK, math.ceil((milestone - episodes) * self.env_steps / episodes))
-
     def _progress(self) -> int:
         return int(self.model.num_episodes) if self.episodes is not None else self.env_steps
 
-    def _learn_more(self, timesteps: int) -> None:
+    def _stop_asked(self) -> bool:
+        """Poll ``should_stop``; once it has said stop, the answer stays yes."""
+        if not self._stop_requested and self._should_stop is not None and self._should_stop():
+            self._stop_requested = True
+        return self._stop_requested
+
+    def _learn_more(self, amount: int) -> None:
+        """Train ``amount`` more episodes (episode budget) or env-steps."""
+        by_episodes = self.episodes is not None
         if isinstance(self.model, DiffComm):
-            self.model.learn(timesteps, reset_num_timesteps=False)
+            callback = None if getattr(self, "_should_stop", None) is None else (lambda _: not self._stop_asked())
+            budget = {"total_episodes": amount} if by_episodes else {"total_timesteps": amount}
+            self.model.learn(reset_num_timesteps=False, callback=callback, **budget)
             self.env_steps = int(self.model.num_timesteps)
-        else:
-            self.model.learn(timesteps)
-            self.env_steps += timesteps
+            return
+        if not by_episodes:
+            self.model.learn(amount)
+            self.env_steps += amount
+            return
+        # SB3's RCL counts env-steps only: approach the episode milestone in chunks sized from the steps per episode
+        episodes = int(self.model.num_episodes)
+        steps = EPISODE_BUDGET_CHUNK if episodes == 0 else max(EPISODE_BUDGET_CHUNK,
+                                                                 math.ceil(amount * self.env_steps / episodes))
+        self.model.learn(steps)
+        self.env_steps += steps
 
     # ------------------------------------------------------------------------------------------------ state
     def state(self) -> dict[str, Any]:
@@ -309,6 +357,10 @@ class Experiment:
             for row in self.curve:
                 writer.writerow({key: row[key] for key in CURVE_FIELDS})
         return path
+
+
+class Interrupted(Exception):
+    """Training was asked to stop (e.g. Ctrl-C) and stopped between two updates."""
 
 
 class ParentGone(RuntimeError):
@@ -392,19 +444,24 @@ class Run:
         self._check_alive()
         self._last_checkpoint = experiment.train_seconds
         self.folder.mkdir(parents=True, exist_ok=True)
-        model_file = f"model-{experiment.env_steps}.pt"
+        model_file = f"model-{experiment.env_steps}{model_suffix(experiment.model)}"
         experiment.model.save(self.folder / model_file)
         experiment.write_curve(self.folder / "curve.csv")
         record = {"config_hash": experiment.config_hash(), "budget": experiment.budget(),
                   "config": experiment.config(), "model_file": model_file, "state": experiment.state(),
                   **self.extra}
         atomic_write_text(self.checkpoint_path, json.dumps(record, indent=1) + "\n")
-        for stale in self.folder.glob("model-*.pt"):
+        for stale in self.folder.glob("model-*.*"):
             if stale.name != model_file:
                 stale.unlink(missing_ok=True)
 
-    def execute(self, progress_bar: bool = False) -> tuple[str, dict[str, Any]]:
+    def execute(self, progress_bar: bool = False, should_stop: Callable[[], bool] | None = None,
+                ) -> tuple[str, dict[str, Any]]:
         """Train (resuming when a checkpoint of this run exists), evaluate and write the summary.
+
+        When ``should_stop`` returns True (polled between updates), the run checkpoints, writes a summary marked
+        ``"interrupted"`` (training statistics, no evaluation) and raises :class:`Interrupted`; :meth:`execute`
+        later resumes it.
 
         Returns:
             ``(what, summary)``, ``what`` one of ``"kept"`` (already finished), ``"resumed"`` or ``"trained"``.
@@ -418,28 +475,38 @@ class Run:
         # nothing of an older run (another config or budget) stays beside the new one
         stale = [self.summary_path] + ([] if what == "resumed" else
                                        [self.checkpoint_path, self.folder / "curve.csv",
-                                        *self.folder.glob("model-*.pt")])
+                                        *self.folder.glob("model-*.*")])
         for path in stale:
             path.unlink(missing_ok=True)
         self._last_checkpoint = self.experiment.train_seconds
-        self.experiment.train(progress_bar=progress_bar, on_chunk=lambda _: self.checkpoint())
+        try:
+            self.experiment.train(progress_bar=progress_bar, on_chunk=lambda _: self.checkpoint(),
+                                  should_stop=should_stop)
+        except Interrupted:
+            self.checkpoint(force=True)
+            atomic_write_text(self.summary_path, json.dumps(self.summarise(None, "interrupted"), indent=2) + "\n")
+            raise
         self.checkpoint(force=True)
         summary = self.summarise(self.experiment.evaluate(n_episodes=self.eval_episodes, seed=self.eval_seed))
         self._check_alive()
         atomic_write_text(self.summary_path, json.dumps(summary, indent=2) + "\n")
         return what, summary
 
-    def summarise(self, result: EvaluationResult, status: str = "finished") -> dict[str, Any]:
-        """The summary's fields: identity, budget, what was trained, the channel, and the evaluation."""
+    def summarise(self, result: EvaluationResult | None, status: str = "finished") -> dict[str, Any]:
+        """The summary's fields: identity, budget, what was trained, the channel and every env argument, and the
+        evaluation (or, for an unfinished run, the training statistics so far)."""
         experiment = self.experiment
-        last = experiment.curve[-1] if experiment.curve else {"episodes": 0}
-        return {**self.extra, "status": status, "config_hash": experiment.config_hash(),
-                "budget": experiment.budget(), "config": experiment.config(), "channel": experiment.channel(),
-                "env_id": experiment.env_id, "seed": experiment.seed,
-                "episodes_trained": int(last["episodes"]), "env_steps_trained": int(experiment.env_steps),
-                "train_seconds": round(experiment.train_seconds, 1),
-                "stopped_early": (experiment.stop_when_flat.describe() if experiment.stopped_early else None),
-                "eval_seed": self.eval_seed, **result.as_dict()}
+        statistics = training_statistics(experiment.model)
+        summary = {**self.extra, "status": status, "config_hash": experiment.config_hash(),
+                   "budget": experiment.budget(), "config": experiment.config(), "env_id": experiment.env_id,
+                   "env_arguments": env_arguments(experiment.model), "channel": experiment.channel(),
+                   "seed": experiment.seed, "episodes_trained": int(statistics["episodes"]),
+                   "env_steps_trained": int(experiment.env_steps), "train_seconds": round(experiment.train_seconds, 1),
+                   "stopped_early": experiment.stop_when_flat.describe() if experiment.stopped_early else None}
+        if result is None:
+            return {**summary, "training": {key: statistics[key] for key in ("ep_len_mean", "ep_rew_mean",
+                                                                             "success_rate")}}
+        return {**summary, "eval_seed": self.eval_seed, **result.as_dict()}
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -481,6 +548,25 @@ def training_statistics(model: Any) -> dict[str, float]:
     }
 
 
+def model_suffix(model: Any) -> str:
+    """The file suffix a model saves to: ``.pt`` (DiffComm) or ``.zip`` (RCL)."""
+    return ".pt" if isinstance(model, DiffComm) else ".zip"
+
+
+def env_arguments(model: Any) -> dict[str, Any]:
+    """Every argument of the task a model trains on, defaults included (size, agents, limits, rewards, ...)."""
+    venv = getattr(getattr(model, "env", None), "venv", None)
+    world = getattr(venv, "world", None)
+    if world is None:
+        _, kwargs = model_env(model)
+        return {key: value for key, value in kwargs.items() if key != "noise"}
+    arguments = {"size": world.size, "num_agents": world.num_agents, "max_cycles": world.max_cycles,
+                 "shared_reward": world.shared_reward, **asdict(world.rewards)}
+    if hasattr(world, "sensor_range"):
+        arguments["sensor_range"] = world.sensor_range
+    return arguments
+
+
 def model_env(model: Any) -> tuple[str | None, dict[str, Any]]:
     """The env id a model was trained on and the arguments (channel width included) that rebuild its env."""
     if isinstance(model, DiffComm):
@@ -500,10 +586,17 @@ def read_curve(path: str | Path) -> dict[str, np.ndarray]:
 def load_model(path: str | Path, env: Any = None) -> Any:
     """Load a saved DiffComm (``.pt``) or RCL (``.zip``) model."""
     path = Path(path)
-    if path.suffix == ".zip":
-        from baselines.rcl import RCL
+    if path.suffix not in (".pt", ".zip"):
+        raise ValueError(f"model files are .pt (DiffComm) or .zip (RCL), got {path}")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such model file")
+    try:
+        if path.suffix == ".zip":
+            from baselines.rcl import RCL
 
-        return RCL.load(path, env=env)
-    if path.suffix == ".pt":
+            return RCL.load(path, env=env)
         return DiffComm.load(path, env=env)
-    raise ValueError(f"model files are .pt (DiffComm) or .zip (RCL), got {path}")
+    except CheckpointError:
+        raise
+    except (pickle.UnpicklingError, EOFError, KeyError, RuntimeError, zipfile.BadZipFile) as error:
+        raise CheckpointError(f"{path}: not a model this version can load ({type(error).__name__})") from None

@@ -108,8 +108,8 @@ def figure_methods(figure: int) -> list[Method]:
             Method("diff discrete, noise-free (ours)", "dither", PATH.format("Comm")),
             Method("diff discrete, noisy (ours)", "noisy_dither", PATH.format("NoisyComm")),
             Method("real-valued message", "real", PATH.format("Comm")),
-            Method("RCL, noise-free", "reinforce", PATH.format("Comm"), message_length=40, levels=2),
-            Method("RCL, noisy", "reinforce", PATH.format("NoisyComm"), message_length=40, levels=2),
+            Method("RCL, noise-free", "reinforce", PATH.format("Comm")),
+            Method("RCL, noisy", "reinforce", PATH.format("NoisyComm")),
         ]
     if figure == 6:
         return [
@@ -120,9 +120,8 @@ def figure_methods(figure: int) -> list[Method]:
                    "bitflip:0.02,0.01"),
             Method("diff discrete, noisy 0.1/0.05 (ours, original code)", "noisy_dither", SEARCH.format("NoisyComm"),
                    "bitflip:0.1,0.05"),
-            Method("RCL, noise-free", "reinforce", SEARCH.format("Comm"), message_length=40, levels=2),
-            Method("RCL, noisy 0.02/0.01", "reinforce", SEARCH.format("NoisyComm"), "bitflip:0.02,0.01",
-                   message_length=40, levels=2),
+            Method("RCL, noise-free", "reinforce", SEARCH.format("Comm")),
+            Method("RCL, noisy 0.02/0.01", "reinforce", SEARCH.format("NoisyComm"), "bitflip:0.02,0.01"),
         ]
     if figure == 7:
         shapes = [(10, 16), (10, 8), (10, 4), (10, 2), (5, 2), (2, 2)]
