@@ -12,26 +12,33 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import dataclasses
 import functools
 import inspect
 import itertools
 import json
+import re
+import signal
 import sys
+import tempfile
 import textwrap
+import threading
 import time
 import typing
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
 import commgrid
+from commgrid._io import atomic_write_text
+
+if typing.TYPE_CHECKING:
+    from baselines.experiment import Run
 
 T = TypeVar("T")
-
-ESTIMATORS = ("dither", "noisy_dither", "real", "none", "gumbel", "dru")
 
 
 def _positive_int(text: str) -> int:
@@ -66,38 +73,152 @@ def _env_kwargs(args: argparse.Namespace) -> dict:
 # ---------------------------------------------------------------------------------------------------------------
 # train / evaluate
 # ---------------------------------------------------------------------------------------------------------------
-def cmd_train(args: argparse.Namespace) -> int:
-    from baselines.experiment import Experiment
+RUN_FILES = ("summary.json", "checkpoint.json", "curve.csv", "model.pt", "model.zip")
 
+
+def _used(log_dir: Path) -> bool:
+    """Whether ``log_dir`` holds (part of) a run."""
+    return any((log_dir / name).exists() for name in RUN_FILES) or any(log_dir.glob("model-*.*"))
+
+
+def _prepare_log_dir(log_dir: Path, overwrite: bool) -> None:
+    """Refuse a used log dir unless ``overwrite`` (then clear the old run's files first), and check it is writable
+    before any training starts."""
+    if log_dir.exists() and not log_dir.is_dir():
+        raise ValueError(f"--log-dir {log_dir} is a file, not a folder")
+    if log_dir.is_dir() and _used(log_dir):
+        if not overwrite:
+            raise ValueError(f"{log_dir} already holds a run; pass --resume {log_dir} to continue it, --overwrite to "
+                             "replace it, or another --log-dir")
+        for path in [log_dir / name for name in RUN_FILES] + list(log_dir.glob("model-*.*")):
+            path.unlink(missing_ok=True)
+    _check_writable(log_dir)
+
+
+def _check_writable(log_dir: Path) -> None:
+    try:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=log_dir, prefix=".write-test-"):
+            pass
+    except OSError as error:
+        raise ValueError(f"--log-dir {log_dir} is not writable ({error.strerror or error})") from None
+
+
+def _check_method_estimator(method: str, estimator: str | None) -> str:
+    if method == "rcl":
+        if estimator not in (None, "none"):
+            raise ValueError(f"--method rcl sends its bits as actions and takes no --estimator {estimator} (only "
+                             "'none', the no-communication baseline); the paper's RCL in the differentiable trainer "
+                             "is --method diffcomm --estimator reinforce")
+        return estimator or "rcl"
+    return estimator or "dither"
+
+
+def _new_run(args: argparse.Namespace) -> Run:
+    from baselines.experiment import Experiment, Run
+
+    estimator = _check_method_estimator(args.method, args.estimator)
     model_kwargs = {"n_envs": args.n_envs}
     if args.method == "diffcomm":
         model_kwargs.update(network=args.network, learning_rate=args.learning_rate, n_steps=args.n_steps,
                             lr_decay=args.lr_decay, recurrent=args.recurrent)
     else:
         model_kwargs.update(algo=args.algo)
-    run = Experiment(args.method, args.env, estimator=args.estimator, message_length=args.message_length,
-                     levels=args.levels, noise=args.noise, env_kwargs=_env_kwargs(args), timesteps=args.timesteps,
-                     episodes=args.episodes, seed=args.seed, curve_points=args.curve_points, model_kwargs=model_kwargs)
+    experiment = Experiment(args.method, args.env, estimator=estimator, message_length=args.message_length,
+                            levels=args.levels, noise=args.noise, env_kwargs=_env_kwargs(args),
+                            timesteps=args.timesteps, episodes=args.episodes, seed=args.seed,
+                            curve_points=args.curve_points, model_kwargs=model_kwargs)
     log_dir = Path(args.log_dir)
-    log_dir.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    run.train(progress_bar=not args.no_progress)
-    seconds = time.perf_counter() - start
-    run.write_curve(log_dir / "curve.csv")
-    model_path = log_dir / ("model.pt" if args.method == "diffcomm" else "model.zip")
-    run.model.save(model_path)
-    result = run.evaluate(n_episodes=args.eval_episodes)
-    summary = {"method": args.method, "estimator": args.estimator, "env": args.env, **_env_kwargs(args),
-               "timesteps": run.curve[-1]["env_steps"], "seed": args.seed, "train_seconds": round(seconds, 1),
-               "episodes_trained": run.curve[-1]["episodes"],
-               **{key: round(value, 3) for key, value in result.as_dict().items()}, "model": str(model_path)}
-    (log_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"trained {args.method}[{args.estimator}] on {args.env} for {summary['timesteps']:,} env-steps "
-          f"({summary['episodes_trained']:,} episodes) in {seconds:.0f} s")
-    print(f"evaluation over {args.eval_episodes} episodes: mean length {result.mean_length:.1f} "
-          f"± {result.std_length:.1f}, team reward {result.mean_reward:.1f}, success {result.success_rate:.0%}")
+    _prepare_log_dir(log_dir, args.overwrite)
+    return Run(experiment, log_dir, eval_episodes=args.eval_episodes, extra={"method": args.method,
+                                                                               "estimator": estimator})
+
+
+def _resumed_run(log_dir: Path) -> Run:
+    from baselines.experiment import Experiment, Run
+
+    record_path = log_dir / "checkpoint.json"
+    try:
+        record = json.loads(record_path.read_text())
+        experiment = Experiment.from_config(record["config"], record["budget"])
+    except FileNotFoundError:
+        raise ValueError(f"{log_dir} holds no checkpoint to resume (no checkpoint.json)") from None
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{record_path}: not a checkpoint record this version can read ({error})") from None
+    _check_writable(log_dir)
+    extra = {key: record[key] for key in ("method", "estimator") if key in record}
+    return Run(experiment, log_dir, eval_episodes=int(record.get("eval_episodes", 200)),
+               extra={**extra, "eval_episodes": int(record.get("eval_episodes", 200))})
+
+
+@contextlib.contextmanager
+def _ctrl_c_stops() -> Iterator[threading.Event]:
+    """Turn the first Ctrl-C into a request to stop between two updates (a second one interrupts at once)."""
+    asked = threading.Event()
+
+    def handler(signum: int, frame: Any) -> None:
+        if asked.is_set():
+            raise KeyboardInterrupt
+        asked.set()
+        print("\ncommgrid train: stopping after this update and saving a checkpoint (Ctrl-C again to abort)",
+              file=sys.stderr, flush=True)
+
+    previous = signal.signal(signal.SIGINT, handler) if threading.current_thread() is threading.main_thread() else None
+    try:
+        yield asked
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from baselines.experiment import Interrupted, model_suffix
+
+    if args.resume:
+        run = _resumed_run(Path(args.resume))
+        if run.finished:
+            print(f"{args.resume} is already finished; its summary is {run.summary_path}")
+            return 0
+    else:
+        run = _new_run(args)
+        run.extra["eval_episodes"] = args.eval_episodes
+    log_dir, experiment = run.folder, run.experiment
+    with _ctrl_c_stops() as asked:
+        try:
+            what, summary = run.execute(progress_bar=not args.no_progress, should_stop=asked.is_set)
+        except Interrupted:
+            print(f"interrupted after {run.experiment.env_steps:,} env-steps; checkpoint and a summary marked "
+                  f"interrupted in {log_dir}/; continue with: commgrid train --resume {log_dir}")
+            return 130
+    model_path = log_dir / f"model{model_suffix(experiment.model)}"
+    experiment.model.save(model_path)
+    summary["model"] = str(model_path)
+    atomic_write_text(run.summary_path, json.dumps(summary, indent=2) + "\n")
+    print(f"{what} {experiment.method}[{experiment.estimator}] on {experiment.env_id}: "
+          f"{summary['env_steps_trained']:,} env-steps ({summary['episodes_trained']:,} episodes) in "
+          f"{summary['train_seconds']:.0f} s of training")
+    print(f"evaluation over {summary['episodes']:.0f} episodes: mean length {summary['mean_length']:.1f} "
+          f"± {summary['std_length']:.1f}, team reward {summary['mean_reward']:.1f}, "
+          f"success {summary['success_rate']:.0%}")
     print(f"curve, model and summary in {log_dir}/")
     return 0
+
+
+def _check_model_fits(model: Any, env_id: str, kwargs: dict) -> None:
+    """Raise a one-line ValueError when the env ``env_id(**kwargs)`` is not one the model can act in."""
+    from baselines.experiment import model_env
+
+    trained_id, trained = model_env(model)
+    target = commgrid.make_vector(env_id, 1, **kwargs)
+    source = commgrid.make_vector(trained_id, 1, **trained) if trained_id else None
+    if source is None:
+        return
+    mine = (source.venv.single_observation_space.shape, source.num_agents, source.message_bits)
+    theirs = (target.venv.single_observation_space.shape, target.num_agents, target.message_bits)
+    if mine != theirs:
+        raise ValueError(f"the model was trained on {trained_id} (observation {mine[0]}, {mine[1]} agents, "
+                         f"{mine[2]} message bits) and cannot act in {env_id} with {theirs[0]}, {theirs[1]} agents, "
+                         f"{theirs[2]} bits; evaluate it on its own env or with matching --size/--num-agents")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -112,6 +233,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     kwargs.update(_env_kwargs(args))
     if args.noise != "paper":
         kwargs["noise"] = parse_noise(args.noise)
+    _check_model_fits(model, env_id, kwargs)
     result = evaluate(model, env_id, n_episodes=args.episodes, deterministic=args.deterministic, seed=args.seed,
                       **kwargs)
     print(json.dumps({key: round(value, 3) for key, value in result.as_dict().items()}))
@@ -126,11 +248,22 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     groups: dict[str, list[Path]] = {}
     for path in map(Path, args.curves):
-        label = path.parent.name if args.label_from == "dir" else path.parent.parent.name
-        groups.setdefault(label, []).append(path)
+        groups.setdefault(_curve_label(path, args.label_from), []).append(path)
     out = plot_curves(groups, args.out, x=args.x, oracle_length=args.oracle, title=args.title)
     print(f"wrote {out}")
     return 0
+
+
+def _curve_label(path: Path, label_from: str) -> str:
+    """A curve's label: its folder (``dir``), the folder above (``parent``), or ``auto``: the folder above only for
+    ``<label>/seed<k>/curve.csv``, so only the seeds of one run are averaged; otherwise the curve's own folder path."""
+    if label_from == "dir":
+        return path.parent.name
+    if label_from == "parent":
+        return path.parent.parent.name
+    if re.fullmatch(r"seed\d+", path.parent.name):
+        return str(path.parent.parent)
+    return str(path.parent)
 
 
 def cmd_gif(args: argparse.Namespace) -> int:
@@ -273,6 +406,7 @@ def _add_env_options(parser: argparse.ArgumentParser, default_env: str | None) -
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``commgrid`` argument parser."""
+    from baselines.estimators import ESTIMATOR_NAMES
     parser = argparse.ArgumentParser(prog="commgrid", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
@@ -281,8 +415,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_env_options(train, "commgrid/HiddenGoalComm-v0")
     train.add_argument("--method", default="diffcomm", choices=("diffcomm", "rcl"),
                        help="diffcomm: backpropagate through the channel (the paper's); rcl: bits as actions (SB3)")
-    train.add_argument("--estimator", default="dither", choices=ESTIMATORS,
-                       help="diffcomm message estimator; with rcl, 'none' is the no-communication baseline")
+    train.add_argument("--estimator", default=None, choices=ESTIMATOR_NAMES,  # the estimators' one registry
+                       help="diffcomm message estimator (default dither; reinforce is the paper's RCL); --method rcl "
+                            "takes only 'none', the no-communication baseline")
     train.add_argument("--message-length", type=_positive_int, default=10, help="message elements L (default 10)")
     train.add_argument("--levels", type=_positive_int, default=16, help="symbols per element |M| (default 16)")
     budget = train.add_mutually_exclusive_group()
@@ -304,7 +439,13 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--algo", default="ppo", choices=("ppo", "a2c"), help="rcl's SB3 algorithm")
     train.add_argument("--curve-points", type=_positive_int, default=50, help="points on the learning curve")
     train.add_argument("--eval-episodes", type=_positive_int, default=200, help="evaluation episodes at the end")
-    train.add_argument("--log-dir", default="runs/latest", help="where the curve, model and summary go")
+    train.add_argument("--log-dir", default="runs/latest",
+                       help="where the curve, checkpoints, model and summary go; a folder holding a run is refused "
+                            "unless --overwrite or --resume (default: %(default)s)")
+    train.add_argument("--overwrite", action="store_true", help="replace the run already in --log-dir")
+    train.add_argument("--resume", metavar="DIR",
+                       help="continue the interrupted run in DIR from its last checkpoint (its own settings; the "
+                            "other options are ignored)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(func=cmd_train)
 
@@ -320,8 +461,9 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("curves", nargs="+", help="curve.csv files")
     plot.add_argument("--out", default="curves.png", help="output PNG")
     plot.add_argument("--x", default="episodes", choices=("episodes", "env_steps", "wall_time"), help="x axis")
-    plot.add_argument("--label-from", default="parent", choices=("dir", "parent"),
-                      help="label runs by their folder (dir) or the folder above it (parent, for label/seed/)")
+    plot.add_argument("--label-from", default="auto", choices=("auto", "dir", "parent"),
+                      help="auto (default): average only the seed<k>/ folders of one run, every other curve on its "
+                           "own; dir: label by the curve's folder name; parent: by the folder above it")
     plot.add_argument("--oracle", type=float, help="draw the oracle's mean episode length")
     plot.add_argument("--title", default="", help="figure title")
     plot.set_defaults(func=cmd_plot)
@@ -346,8 +488,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, TypeError, FileNotFoundError) as error:
-        print(f"commgrid {args.command}: error: {error}", file=sys.stderr)
+    except (ValueError, TypeError, OSError) as error:  # CheckpointError is a ValueError
+        message = str(error).splitlines()[0] if str(error) else type(error).__name__
+        print(f"commgrid {args.command}: error: {message}", file=sys.stderr)
         return 2
 
 
