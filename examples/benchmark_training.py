@@ -9,13 +9,13 @@ trainer can be told apart from a slow environment.
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import dataclass, field
 
 import torch
 
 from baselines import DiffComm
+from baselines.cli import parse_script_args
 
 
 @dataclass
@@ -73,11 +73,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    defaults = Args()
-    for name, default in vars(defaults).items():
-        if isinstance(default, list):
-            parser.add_argument(f"--{name.replace('_', '-')}", nargs="+", type=type(default[0]), default=default)
-        else:
-            parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
-    main(Args(**vars(parser.parse_args())))
+    main(parse_script_args(Args, __doc__.split("\n\n")[0]))

@@ -12,11 +12,11 @@ configuration measured (README, "Time to solve").
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import dataclass
 
 from baselines import DiffComm, evaluate
+from baselines.cli import parse_script_args
 from commgrid.oracle import simulate_oracle
 
 
@@ -30,6 +30,8 @@ class Args:
     """training seed"""
     n_envs: int = 64
     """worlds stepped together"""
+    n_steps: int = 8
+    """rollout length T (gradients flow through the messages within it)"""
     lr_decay: float = 5e-5
     """learning rates divided by sqrt(1 + lr_decay · episodes), as in the original code"""
     learning_rate: float = 2e-3
@@ -54,14 +56,16 @@ def main(args: Args) -> None:
     target = (1 + args.tolerance) * oracle
     print(f"oracle mean episode length {oracle:.2f}; target ≤ {target:.2f}", flush=True)
     # ----------------------------------------------------------------------------------------------- training
-    model = DiffComm(args.env_id, estimator=args.estimator, n_envs=args.n_envs, lr_decay=args.lr_decay,
+    model = DiffComm(args.env_id, estimator=args.estimator, n_envs=args.n_envs, n_steps=args.n_steps,
+                     lr_decay=args.lr_decay,
                      learning_rate=args.learning_rate, ent_coef=args.ent_coef, recurrent=args.recurrent,
                      seed=args.seed)
-    start, train_seconds = time.perf_counter(), 0.0
+    start, train_seconds, train_cpu = time.perf_counter(), 0.0, 0.0
     while True:
-        tick = time.perf_counter()
+        tick, cpu = time.perf_counter(), time.process_time()
         model.learn(args.eval_every, reset_num_timesteps=False)
         train_seconds += time.perf_counter() - tick
+        train_cpu += time.process_time() - cpu
         # ------------------------------------------------------------------------------------------- evaluation
         result = evaluate(model, args.env_id, n_episodes=args.eval_episodes, seed=args.seed + 1000,
                           message_bits=model.env.message_bits)
@@ -69,10 +73,12 @@ def main(args: Args) -> None:
         solved_mean = result.lengths[result.successes].mean() if result.successes.any() else float("nan")
         print(f"{model.num_timesteps:>10,} env-steps  {model.num_episodes:>8,} episodes  {wall:5.1f} min  "
               f"mean length {result.mean_length:6.2f} ± {result.std_length / args.eval_episodes**0.5:.2f} "
-              f"(success {result.success_rate:.1%}; {solved_mean:.2f} over the solved episodes)", flush=True)
+              f"(success {result.success_rate:.1%}; {solved_mean:.2f} over the solved episodes; "
+              f"{train_cpu / 60:.1f} CPU-min of training)", flush=True)
         if result.mean_length <= target:
             print(f"solved: mean length {result.mean_length:.2f} ≤ {target:.2f} after {model.num_episodes:,} episodes, "
-                  f"{train_seconds / 60:.1f} min of training ({wall:.1f} min with evaluations)")
+                  f"{train_seconds / 60:.1f} min of training, {train_cpu / 60:.1f} CPU-min "
+                  f"({wall:.1f} min with evaluations)")
             return
         if wall >= args.max_minutes:
             print(f"not solved within {args.max_minutes} min: last mean length {result.mean_length:.2f}")
@@ -80,10 +86,4 @@ def main(args: Args) -> None:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    for name, default in vars(Args()).items():
-        if isinstance(default, bool):
-            parser.add_argument(f"--{name.replace('_', '-')}", action=argparse.BooleanOptionalAction, default=default)
-        else:
-            parser.add_argument(f"--{name.replace('_', '-')}", type=type(default), default=default)
-    main(Args(**vars(parser.parse_args())))
+    main(parse_script_args(Args, __doc__.split("\n\n")[0]))
