@@ -171,6 +171,7 @@ class Experiment:
         self.curve: list[dict[str, float]] = []
         self.env_steps = 0
         self.train_seconds = 0.0
+        self.train_cpu_seconds = 0.0
         self.next_point = 1
         self.stopped_early = False
         self._should_stop: Callable[[], bool] | None = None
@@ -275,9 +276,10 @@ class Experiment:
         while not self.finished:
             milestone = math.ceil(budget * self.next_point / self.curve_points)
             while self._progress() < milestone:
-                before, tick = self._progress(), time.perf_counter()
+                before, tick, cpu = self._progress(), time.perf_counter(), time.process_time()
                 self._learn_more(milestone - before)
                 self.train_seconds += time.perf_counter() - tick
+                self.train_cpu_seconds += time.process_time() - cpu
                 if bar is not None:
                     bar.update(self._progress() - before)
                 if self._stop_asked():
@@ -329,7 +331,8 @@ class Experiment:
     def state(self) -> dict[str, Any]:
         """The run's progress beside its model (JSON): curve so far, counters, time, next curve point."""
         return {"curve": [dict(row) for row in self.curve], "env_steps": self.env_steps,
-                "train_seconds": self.train_seconds, "next_point": self.next_point,
+                "train_seconds": self.train_seconds, "train_cpu_seconds": self.train_cpu_seconds,
+                "next_point": self.next_point,
                 "stopped_early": self.stopped_early}
 
     def restore(self, model: Any, state: dict[str, Any]) -> None:
@@ -338,6 +341,7 @@ class Experiment:
         self.curve = [dict(row) for row in state["curve"]]
         self.env_steps = int(state["env_steps"])
         self.train_seconds = float(state["train_seconds"])
+        self.train_cpu_seconds = float(state.get("train_cpu_seconds", 0.0))
         self.next_point = int(state["next_point"])
         self.stopped_early = bool(state["stopped_early"])
 
@@ -502,6 +506,7 @@ class Run:
                    "env_arguments": env_arguments(experiment.model), "channel": experiment.channel(),
                    "seed": experiment.seed, "episodes_trained": int(statistics["episodes"]),
                    "env_steps_trained": int(experiment.env_steps), "train_seconds": round(experiment.train_seconds, 1),
+                   "train_cpu_seconds": round(experiment.train_cpu_seconds, 1),
                    "stopped_early": experiment.stop_when_flat.describe() if experiment.stopped_early else None}
         if result is None:
             return {**summary, "training": {key: statistics[key] for key in ("ep_len_mean", "ep_rew_mean",

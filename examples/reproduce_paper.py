@@ -222,6 +222,11 @@ class RunRecord:
     summary: dict | None
     curve: Path | None
     last: dict | None  # the last curve row of an unfinished run
+    cpu_seconds: float = 0.0  # training CPU time so far
+
+    @property
+    def cpu_minutes(self) -> float:
+        return self.cpu_seconds / 60
 
     @property
     def finished(self) -> bool:
@@ -243,7 +248,9 @@ def collect(args: Args, figure: int, method: Method) -> list[RunRecord]:
         last = progress["state"]["curve"][-1] if summary is None and progress["state"]["curve"] else None
         if summary is None and last is None:
             continue
-        records.append(RunRecord(folder, summary, curve if curve.exists() else None, last))
+        state = summary if summary is not None else progress["state"]
+        cpu = state.get("train_cpu_seconds") or state.get("train_seconds", 0.0)
+        records.append(RunRecord(folder, summary, curve if curve.exists() else None, last, float(cpu)))
     return records
 
 
@@ -273,7 +280,7 @@ def reference_levels(figure: int) -> dict[str, float]:
 
 
 TABLE_HEAD = ("| method | seeds | mean episode length | mean team reward | success | episodes trained | "
-              "the paper's episodes | train time (min) |\n|---|---|---|---|---|---|---|---|")
+              "the paper's episodes | training (CPU-min) |\n|---|---|---|---|---|---|---|---|")
 
 
 def table_rows(figure: int, method: Method, records: list[RunRecord]) -> list[str]:
@@ -287,7 +294,7 @@ def table_rows(figure: int, method: Method, records: list[RunRecord]) -> list[st
         rows.append(f"| {method.label} | {len(finished)} | {spread([s['mean_length'] for s in finished])} | "
                     f"{spread([s['mean_reward'] for s in finished])} | "
                     f"{np.mean([s['success_rate'] for s in finished]):.0%} | {episodes:,.0f}{note} | {paper} | "
-                    f"{np.mean([s['train_seconds'] for s in finished]) / 60:.1f} |")
+                    f"{np.mean([r.cpu_minutes for r in records if r.finished]):.1f} |")
     partial = [r.last for r in records if not r.finished]
     if partial:
         rows.append(f"| {method.label} — *in progress* | {len(partial)} | "
@@ -295,7 +302,7 @@ def table_rows(figure: int, method: Method, records: list[RunRecord]) -> list[st
                     f"*{spread([p['ep_rew_mean'] for p in partial])}* | "
                     f"*{np.mean([p['success_rate'] for p in partial]):.0%}* | "
                     f"{np.mean([p['episodes'] for p in partial]):,.0f} so far | {paper} | "
-                    f"{np.mean([p['wall_time'] for p in partial]) / 60:.1f} so far |")
+                    f"{np.mean([r.cpu_minutes for r in records if not r.finished]):.1f} so far |")
     return rows
 
 
