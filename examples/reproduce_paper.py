@@ -306,7 +306,7 @@ def table_rows(figure: int, method: Method, records: list[RunRecord]) -> list[st
     return rows
 
 
-def report(args: Args, figure: int) -> tuple[Path | None, Path]:
+def report(args: Args, figure: int) -> tuple[Path, Path]:
     """Draw ``fig<N>.png`` and write ``fig<N>.md`` from the runs on disk; returns their paths."""
     methods = figure_methods(figure)
     references = reference_levels(figure)
@@ -318,7 +318,7 @@ def report(args: Args, figure: int) -> tuple[Path | None, Path]:
         curves = [r.curve for r in records if r.curve is not None and _has_points(r.curve)]
         if curves:
             in_progress = sum(not r.finished for r in records if r.curve is not None)
-            label = method.label + (f" — partial, {in_progress} of {len(curves)} in progress" if in_progress else "")
+            label = method.label + (f" — partial: {in_progress} in progress," if in_progress else "")
             groups[label] = curves
     for name, value in references.items():
         lines.append(f"| {name} | – | {value:.2f} | – | 100% | – | – | – |")
@@ -329,10 +329,9 @@ def report(args: Args, figure: int) -> tuple[Path | None, Path]:
     table.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(table, "\n".join(lines) + "\n")
     titles = {5: "Hidden-goal path-finding", 6: "Coordinated search", 7: "Message length × quantisation levels"}
-    figure_path = None
-    if groups:
-        figure_path = plot_curves(groups, Path(args.out) / f"fig{figure}.png", references=references,
-                                  title=f"{titles[figure]} ({budget(args, figure):,} episodes per run)")
+    note = "" if groups else ", no runs yet"
+    figure_path = plot_curves(groups, Path(args.out) / f"fig{figure}.png", references=references,
+                              title=f"{titles[figure]} ({budget(args, figure):,} episodes per run{note})")
     return figure_path, table
 
 
@@ -348,7 +347,7 @@ def main(args: Args) -> None:
         train(args)
     for figure in args.figures:
         figure_path, table = report(args, figure)
-        print(f"figure {figure}: wrote {table}" + (f" and {figure_path}" if figure_path else ""), flush=True)
+        print(f"figure {figure}: wrote {table} and {figure_path}", flush=True)
 
 
 if __name__ == "__main__":
