@@ -20,7 +20,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,7 @@ from baselines.codec import SharedKey
 from baselines.estimators import KeyContext, MessageEstimator, estimator_arguments, make_estimator
 from baselines.logger import TrainingLogger, make_logger
 from baselines.networks import Actor, CentralCritic, NetworkConfig, network_config
+from baselines.policy import ParallelPolicy
 from baselines.snapshot import capture_state, restore_state
 from baselines.threads import torch_threads
 from commgrid.state import vantage_plane_index
@@ -666,6 +667,18 @@ class DiffComm:
         new_state = ExecutionState(state.episode.copy(), state.step + 1, hidden, z)
         return {"action": actions.reshape(n, k).numpy().astype(np.int64), "message": message}, new_state
 
+    def policy(self, agents: list[str] | None = None, deterministic: bool = True) -> ParallelPolicy:
+        """A policy for a PettingZoo ``ParallelEnv`` of this task: ``reset()`` per episode, ``act(observations)``.
+
+        Args:
+            agents: the env's ``possible_agents`` (default commgrid's ``agent_0 … agent_{K-1}``).
+            deterministic: most likely actions (True) or sampled from the model's execution generator.
+
+        Returns:
+            A :class:`baselines.policy.ParallelPolicy`.
+        """
+        return ParallelPolicy(self, agents, deterministic)
+
     # ------------------------------------------------------------------------------------------------ persistence
     def _config(self) -> dict[str, Any]:
         """Every constructor argument but ``env``, read through the signature, as JSON (what :meth:`load` passes)."""
@@ -784,13 +797,11 @@ class DiffComm:
 
 
 def _env_kwargs_to_config(env_kwargs: dict) -> dict:
-    """Env arguments as JSON: the noise model as its description, a RewardConfig as its fields."""
+    """Env arguments as JSON, the noise model as its description."""
     config = {}
     for key, value in env_kwargs.items():
         if key == "noise":
             value = noise_to_config(value)
-        elif isinstance(value, commgrid.RewardConfig):
-            value = asdict(value)
         try:
             json.dumps(value, allow_nan=False)
         except (TypeError, ValueError):
@@ -804,6 +815,4 @@ def _env_kwargs_from_config(config: dict) -> dict:
     env_kwargs = dict(config)
     if "noise" in env_kwargs:
         env_kwargs["noise"] = noise_from_config(env_kwargs["noise"])
-    if isinstance(env_kwargs.get("rewards"), dict):
-        env_kwargs["rewards"] = commgrid.RewardConfig(**env_kwargs["rewards"])
     return env_kwargs
