@@ -48,6 +48,7 @@ def plot_curves(
     oracle_length: float | None = None,
     title: str = "",
     references: Mapping[str, float] | None = None,
+    count_runs: bool = True,
 ) -> Path:
     """Plot mean episode length (top) and mean episode reward (bottom) of every labelled group of runs.
 
@@ -58,6 +59,7 @@ def plot_curves(
         oracle_length: draw the oracle's mean episode length as a dashed line.
         title: figure title.
         references: more reference levels (label → mean episode length), each a dashed line of its own style.
+        count_runs: append the number of runs to every label.
 
     Returns:
         The written path.
@@ -71,7 +73,8 @@ def plot_curves(
     for label, paths in groups.items():
         for axis, column in ((length_axis, "ep_len_mean"), (reward_axis, "ep_rew_mean")):
             grid, mean, std = mean_curve(paths, x=x, column=column)
-            (line,) = axis.plot(grid, mean, label=f"{label} ({len(paths)} {'run' if len(paths) == 1 else 'runs'})")
+            count = f" ({len(paths)} {'run' if len(paths) == 1 else 'runs'})" if count_runs else ""
+            (line,) = axis.plot(grid, mean, label=label + count)
             axis.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.2)
     levels = dict(references or {})
     if oracle_length is not None:

@@ -318,7 +318,8 @@ def report(args: Args, figure: int) -> tuple[Path, Path]:
         curves = [r.curve for r in records if r.curve is not None and _has_points(r.curve)]
         if curves:
             in_progress = sum(not r.finished for r in records if r.curve is not None)
-            label = method.label + (f" — partial: {in_progress} in progress," if in_progress else "")
+            runs = f"{len(curves)} {'run' if len(curves) == 1 else 'runs'}"
+            label = f"{method.label} ({runs}" + (f", {in_progress} in progress: partial)" if in_progress else ")")
             groups[label] = curves
     for name, value in references.items():
         lines.append(f"| {name} | – | {value:.2f} | – | 100% | – | – | – |")
@@ -330,7 +331,7 @@ def report(args: Args, figure: int) -> tuple[Path, Path]:
     atomic_write_text(table, "\n".join(lines) + "\n")
     titles = {5: "Hidden-goal path-finding", 6: "Coordinated search", 7: "Message length × quantisation levels"}
     note = "" if groups else ", no runs yet"
-    figure_path = plot_curves(groups, Path(args.out) / f"fig{figure}.png", references=references,
+    figure_path = plot_curves(groups, Path(args.out) / f"fig{figure}.png", references=references, count_runs=False,
                               title=f"{titles[figure]} ({budget(args, figure):,} episodes per run{note})")
     return figure_path, table
 
