@@ -12,6 +12,7 @@ import json
 import math
 import pickle
 import time
+import warnings
 import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -403,6 +404,7 @@ class Run:
         self.alive = alive
         self.extra = dict(extra or {})
         self._last_checkpoint = 0.0
+        self.resume_note: str | None = None
 
     @property
     def summary_path(self) -> Path:
@@ -432,7 +434,20 @@ class Run:
         record = _read_json(self.checkpoint_path)
         if record is None or not self._matches(record):
             return False
-        model = load_model(self.folder / record["model_file"])
+        path = self.folder / record["model_file"]
+        try:
+            model = load_model(path)
+        except Exception as error:  # e.g. an env whose saved state no longer fits the code: keep what can be kept
+            if path.suffix != ".pt":
+                raise
+            try:
+                model = DiffComm.load(path, resume=False)
+            except Exception:
+                warnings.warn(f"{path}: cannot be loaded ({error}); the run starts again", stacklevel=2)
+                return False
+            warnings.warn(f"{path}: the run's env state cannot be restored ({error}); continuing from its weights, "
+                          "optimiser and counters with a fresh env (not bit for bit)", stacklevel=2)
+            self.resume_note = f"resumed at {record['state']['env_steps']:,} env-steps with a fresh env"
         self.experiment.restore(model, record["state"])
         return True
 
@@ -508,6 +523,8 @@ class Run:
                    "env_steps_trained": int(experiment.env_steps), "train_seconds": round(experiment.train_seconds, 1),
                    "train_cpu_seconds": round(experiment.train_cpu_seconds, 1),
                    "stopped_early": experiment.stop_when_flat.describe() if experiment.stopped_early else None}
+        if self.resume_note is not None:
+            summary["resume_note"] = self.resume_note
         if result is None:
             return {**summary, "training": {key: statistics[key] for key in ("ep_len_mean", "ep_rew_mean",
                                                                              "success_rate")}}

@@ -192,6 +192,8 @@ def run_one(job: tuple[Args, int, Method, int, int]) -> str:
             what, summary = run.execute()
         except ParentGone:
             return f"stopped  {name}: the parent process died"
+        except Exception as error:  # one broken run must not stop the queue
+            return f"FAILED   {name}: {type(error).__name__}: {error}"
     early = f", stopped early: {summary['stopped_early']}" if summary["stopped_early"] else ""
     return (f"{what:<8} {name}: length {summary['mean_length']:.1f}, success {summary['success_rate']:.0%} after "
             f"{summary['episodes_trained']:,} episodes in {summary['train_seconds'] / 60:.1f} min{early}")

@@ -95,3 +95,19 @@ def test_stop_when_flat():
     run = tiny(episodes=400, stop_when_flat=StopWhenFlat(min_episodes=40, window=20, tolerance=10.0))
     run.train()
     assert run.stopped_early and run.finished and run.curve[-1]["episodes"] < 400
+
+
+def test_a_checkpoint_whose_env_state_no_longer_loads_continues_from_its_weights(tmp_path, monkeypatch):
+    from baselines import experiment as module
+
+    polls = iter(range(10_000))
+    with pytest.raises(Interrupted):
+        Run(tiny(episodes=60), tmp_path, eval_episodes=4).execute(should_stop=lambda: next(polls) >= 30)
+
+    def broken_load(path, env=None):
+        raise ValueError("the env's saved state does not fit")
+
+    monkeypatch.setattr(module, "load_model", broken_load)
+    with pytest.warns(UserWarning, match="fresh env"):
+        what, summary = Run(tiny(episodes=60), tmp_path, eval_episodes=4).execute()
+    assert what == "resumed" and "fresh env" in summary["resume_note"] and summary["episodes_trained"] >= 60
