@@ -94,6 +94,8 @@ class SearchReferencePolicy:
         rows, cols = np.divmod(np.arange(cells), size)
         self._rows, self._cols = rows, cols
         self._manhattan = np.abs(rows[:, None] - rows) + np.abs(cols[:, None] - cols)
+        chebyshev = np.maximum(np.abs(rows[:, None] - rows), np.abs(cols[:, None] - cols))
+        self._in_range = chebyshev <= world.sensor_range  # (cells, cells): the sensor rule, by cell pair
         b, k = world.num_worlds, world.num_agents
         self.seen = np.zeros((b, k, cells), dtype=bool)
         self.known = np.zeros((b, k), dtype=bool)
@@ -115,7 +117,7 @@ class SearchReferencePolicy:
     def _observe(self) -> None:
         """Record what every agent sees from where it stands, and the goals it learns or is told."""
         world = self.world
-        visible = world.visible_table[world.pos]  # (B, K, cells): cells within sensor range of each agent
+        visible = self._in_range[world.pos]  # (B, K, cells): cells within sensor range of each agent
         self.seen |= visible
         self.known |= self._told
         sees_goal = np.take_along_axis(visible, world.goal[:, None, :], axis=2)  # [w, i, j]: i sees j's goal
