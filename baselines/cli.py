@@ -393,7 +393,7 @@ def _none_or(convert: Callable[[str], Any], text: str) -> Any:
 # parser
 # ---------------------------------------------------------------------------------------------------------------
 def _add_env_options(parser: argparse.ArgumentParser, default_env: str | None) -> None:
-    parser.add_argument("--env", default=default_env, choices=commgrid.COMM_ENV_IDS,
+    parser.add_argument("--env", default=default_env, choices=commgrid.ALL_COMM_IDS,
                         help="comm env id (default: %(default)s)")
     parser.add_argument("--size", type=_positive_int, help="grid size (the id's default: 10)")
     parser.add_argument("--num-agents", type=_positive_int, help="agents K (default 2)")

@@ -225,8 +225,8 @@ class DiffComm:
         bits = self.estimator.bits if self.estimator.uses_bit_channel else None
         if isinstance(env, str):
             n_envs = positive_int("n_envs", n_envs)
-            if env not in commgrid.COMM_ENV_IDS:
-                raise ValueError(f"env must be one of the comm ids {list(commgrid.COMM_ENV_IDS)}, got {env!r}")
+            if env not in commgrid.ALL_COMM_IDS:
+                raise ValueError(f"env must be one of the comm ids {list(commgrid.ALL_COMM_IDS)}, got {env!r}")
             kwargs = dict(self.env_kwargs)
             if bits is not None:
                 kwargs["message_bits"] = bits
@@ -263,7 +263,7 @@ class DiffComm:
         # predict() samples from a stream of its own, so evaluating between updates leaves training unchanged
         execution_seed = np.random.SeedSequence([self.seed, EXECUTION_STREAM]).generate_state(1, np.uint64)[0]
         self.execution_generator = torch.Generator().manual_seed(int(execution_seed))
-        self._vantage_planes = vantage_plane_index(k)
+        self._vantage_planes = vantage_plane_index(k, shared_planes=state_shape[0] - 2 * k)  # obstacles stay last
         self._others = torch.from_numpy(sender_index(k).astype(np.int64))
         self._episode_stats: collections.deque = collections.deque(maxlen=EPISODE_STATS_WINDOW)
         self._last_obs: dict[str, np.ndarray] | None = None

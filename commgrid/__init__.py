@@ -15,9 +15,15 @@ from commgrid.joint import JointEnv  # noqa: E402
 from commgrid.layout import OBSERVATION_LAYOUTS, ObservationLayout, VectorObservationLayout  # noqa: E402
 from commgrid.parallel import GridParallelEnv  # noqa: E402
 from commgrid.registration import (  # noqa: E402
+    ALL_COMM_IDS,
+    ALL_IDS,
     COMM_ENV_IDS,
     ENV_IDS,
     PETTINGZOO_REGISTRY,
+    TASK_IDS,
+    VARIANT_COMM_ENV_IDS,
+    VARIANT_ENV_IDS,
+    VARIANTS,
     make_aec,
     make_joint,
     make_parallel,
@@ -30,10 +36,16 @@ from commgrid.vector import GridVectorEnv  # noqa: E402
 __version__ = "0.1.0"
 
 __all__ = [
+    "ALL_COMM_IDS",
+    "ALL_IDS",
     "COMM_ENV_IDS",
     "ENV_IDS",
     "OBSERVATION_LAYOUTS",
     "PETTINGZOO_REGISTRY",
+    "TASK_IDS",
+    "VARIANTS",
+    "VARIANT_COMM_ENV_IDS",
+    "VARIANT_ENV_IDS",
     "CoordinatedSearch",
     "CoordinatedSearchWorld",
     "GridParallelEnv",

@@ -27,10 +27,16 @@ from pettingzoo.utils import parallel_to_aec
 from commgrid.layout import ObservationLayout, VectorObservationLayout, check_layout
 
 __all__ = [
+    "ALL_COMM_IDS",
+    "ALL_IDS",
     "CHANNEL_OPTIONS",
     "COMM_ENV_IDS",
     "ENV_IDS",
     "PETTINGZOO_REGISTRY",
+    "TASK_IDS",
+    "VARIANTS",
+    "VARIANT_COMM_ENV_IDS",
+    "VARIANT_ENV_IDS",
     "make_aec",
     "make_joint",
     "make_parallel",
@@ -47,10 +53,21 @@ PAPER_NOISE = {"HiddenGoal": (0.1, 0.05), "CoordinatedSearch": (0.02, 0.01)}
 PAPER_MESSAGE_BITS = 40
 KINDS = ("", "Comm", "NoisyComm")
 CHANNEL_OPTIONS = ("message_bits", "noise", "message_space")
+# settings beyond the paper's, each registered for both tasks and every kind: "commgrid/HiddenGoalObstaclesComm-v0"
+VARIANTS = {"": {}, "Obstacles": {"obstacle_density": 0.1}, "3Agents": {"num_agents": 3}, "4Agents": {"num_agents": 4}}
 
-ENV_IDS = tuple(f"commgrid/{name}-v0" for name in TASKS)
-COMM_ENV_IDS = tuple(f"commgrid/{name}{kind}-v0" for name in TASKS for kind in ("Comm", "NoisyComm"))
-ALL_IDS = (*ENV_IDS, *COMM_ENV_IDS)
+
+def _ids(variants: tuple[str, ...], kinds: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(f"commgrid/{name}{variant}{kind}-v0" for variant in variants for name in TASKS for kind in kinds)
+
+
+ENV_IDS = _ids(("",), ("",))  # the paper's two tasks
+COMM_ENV_IDS = _ids(("",), ("Comm", "NoisyComm"))
+VARIANT_ENV_IDS = _ids(tuple(VARIANTS)[1:], ("",))
+VARIANT_COMM_ENV_IDS = _ids(tuple(VARIANTS)[1:], ("Comm", "NoisyComm"))
+TASK_IDS = (*ENV_IDS, *VARIANT_ENV_IDS)  # every id without a channel (the gymnasium joint view serves them)
+ALL_COMM_IDS = (*COMM_ENV_IDS, *VARIANT_COMM_ENV_IDS)  # every id with a channel (the trainers take them)
+ALL_IDS = (*TASK_IDS, *ALL_COMM_IDS)
 PETTINGZOO_REGISTRY = hasattr(pettingzoo, "parallel_registry") and callable(getattr(pettingzoo, "register", None))
 
 
@@ -59,17 +76,17 @@ def _task_class(name: str) -> type:
     return getattr(__import__(module, fromlist=[attr]), attr)
 
 
-def _split_id(env_id: object) -> tuple[str, str]:
-    """``"commgrid/HiddenGoalNoisyComm-v0"`` → ``("HiddenGoal", "NoisyComm")``, checking the id."""
+def _split_id(env_id: object) -> tuple[str, str, str]:
+    """``"commgrid/HiddenGoalObstaclesNoisyComm-v0"`` → ``("HiddenGoal", "Obstacles", "NoisyComm")``, checked."""
     if not isinstance(env_id, str):
         raise TypeError(f"env_id must be a str, got {env_id!r}")
     if env_id not in ALL_IDS:
         raise ValueError(f"unknown commgrid id {env_id!r}; registered ids are {sorted(ALL_IDS)}")
     name = env_id[len("commgrid/"):-len("-v0")]
-    for kind in ("NoisyComm", "Comm"):
-        if name.endswith(kind):
-            return name[: -len(kind)], kind
-    return name, ""
+    kind = next((kind for kind in ("NoisyComm", "Comm") if name.endswith(kind)), "")
+    name = name[: len(name) - len(kind)]
+    task = next(task for task in TASKS if name.startswith(task))
+    return task, name[len(task):], kind
 
 
 def resolve_noise(task: str, noise: Any) -> Any:
@@ -118,15 +135,15 @@ def split_options(env_id: str, kwargs: dict[str, Any]) -> tuple[str, dict[str, A
         >>> task, channel, layout, rest
         ('HiddenGoal', {'message_bits': 40, 'noise': None, 'message_space': 'multibinary'}, 'chw', {'size': 5})
     """
-    task, kind = _split_id(env_id)
-    rest = dict(kwargs)
+    task, variant, kind = _split_id(env_id)
+    rest = {**VARIANTS[variant], **kwargs}
     layout = check_layout(rest.pop("observation_layout", "chw"))
     if not kind:
         given = [name for name in CHANNEL_OPTIONS if name in rest]
         if given:
             raise TypeError(
                 f"{env_id} has no channel, so it takes no {', '.join(given)}; the comm ids "
-                f"commgrid/{task}Comm-v0 and commgrid/{task}NoisyComm-v0 do"
+                f"commgrid/{task}{variant}Comm-v0 and commgrid/{task}{variant}NoisyComm-v0 do"
             )
         return task, None, layout, rest
     channel = {
@@ -171,8 +188,8 @@ def make_joint(env_id: str, **kwargs: Any) -> gymnasium.Env:
     """Build a task id as the gymnasium joint view (:class:`commgrid.joint.JointEnv`)."""
     from commgrid.joint import JointEnv
 
-    if env_id not in ENV_IDS:
-        raise ValueError(f"the joint view serves the task ids {list(ENV_IDS)}, got {env_id!r}")
+    if env_id not in TASK_IDS:
+        raise ValueError(f"the joint view serves the task ids {list(TASK_IDS)}, got {env_id!r}")
     return JointEnv(make_parallel(env_id, **kwargs))
 
 
@@ -241,22 +258,6 @@ class EntryPoint:
         return hash((self.env_id, self.face))
 
 
-def make_joint_hidden_goal(**kwargs: Any) -> gymnasium.Env:
-    """gymnasium's entry point of ``commgrid/HiddenGoal-v0`` (a named function, so the spec serialises to JSON)."""
-    return make_joint("commgrid/HiddenGoal-v0", **kwargs)
-
-
-def make_joint_coordinated_search(**kwargs: Any) -> gymnasium.Env:
-    """gymnasium's entry point of ``commgrid/CoordinatedSearch-v0`` (a named function, so the spec serialises)."""
-    return make_joint("commgrid/CoordinatedSearch-v0", **kwargs)
-
-
-GYMNASIUM_ENTRY_POINTS = {
-    "commgrid/HiddenGoal-v0": "commgrid.registration:make_joint_hidden_goal",
-    "commgrid/CoordinatedSearch-v0": "commgrid.registration:make_joint_coordinated_search",
-}
-
-
 def register_all() -> None:
     """Register every id in PettingZoo's parallel and AEC registries (where pettingzoo has them) and the task ids,
     as joint views, in gymnasium's."""
@@ -265,6 +266,8 @@ def register_all() -> None:
             if env_id not in pettingzoo.parallel_registry:
                 pettingzoo.register("parallel", env_id, entry_point=EntryPoint(env_id, "parallel"))
                 pettingzoo.register("aec", env_id, entry_point=EntryPoint(env_id, "aec"))
-    for env_id in ENV_IDS:
+    for env_id in TASK_IDS:
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=GYMNASIUM_ENTRY_POINTS[env_id], disable_env_checker=False)
+            # a "module:function" entry point with the id in its kwargs: the spec serialises to JSON and the env pickles
+            gymnasium.register(id=env_id, entry_point="commgrid.registration:make_joint", kwargs={"env_id": env_id},
+                               disable_env_checker=False)

@@ -582,3 +582,14 @@ def test_import_baselines_without_torch_names_the_extra():
     result = run_python("import sys; sys.modules['torch'] = None; import baselines")
     assert result.returncode != 0
     assert 'pip install "commgrid[baselines]"' in result.stderr
+
+
+def test_trains_on_obstacle_worlds_with_the_obstacle_map_last_in_every_vantage():
+    model = DiffComm("commgrid/HiddenGoalObstaclesComm-v0", n_envs=4, n_steps=4, network="tiny", seed=0,
+                     env_kwargs={"size": 5})
+    k = model.num_agents
+    assert model._vantage_planes.tolist() == [[0, 1, 2, 3, 4], [2, 3, 0, 1, 4]]
+    first_layer = model.critic.state_dict()["body.0.weight"]  # the tiny critic: flat state planes + others' actions
+    assert first_layer.shape[1] == (2 * k + 1) * 5 * 5 + (k - 1) * 5
+    model.learn(total_timesteps=64)
+    assert model.num_timesteps == 64

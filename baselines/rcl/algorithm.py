@@ -116,7 +116,7 @@ class RCL:
     after); small networks on 2 cores run fastest single-threaded. ``None`` leaves torch's setting alone.
 
     Args:
-        env: a comm id of :data:`commgrid.COMM_ENV_IDS` (built with ``commgrid.make_vector(env, n_envs,
+        env: a comm id of :data:`commgrid.ALL_COMM_IDS` (built with ``commgrid.make_vector(env, n_envs,
             **env_kwargs)``) or a :class:`wrappers.VectorCommChannel`.
         algo: ``"ppo"`` or ``"a2c"``.
         recurrent: use sb3-contrib's ``RecurrentPPO`` with an LSTM policy (for the search task; PPO only).
@@ -798,8 +798,8 @@ class _SpacesOnly(VecEnv):
 def _env_config(env: Any, n_envs: int | None, env_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
     """What :func:`_build_env` needs and :meth:`RCL.save` stores about the env."""
     if isinstance(env, str):
-        if env not in commgrid.COMM_ENV_IDS:
-            raise ValueError(f"env must be one of the comm ids {list(commgrid.COMM_ENV_IDS)}, got {env!r}")
+        if env not in commgrid.ALL_COMM_IDS:
+            raise ValueError(f"env must be one of the comm ids {list(commgrid.ALL_COMM_IDS)}, got {env!r}")
         n_envs = DEFAULT_N_ENVS if n_envs is None else positive_int("n_envs", n_envs)
         return {"env_id": env, "env_kwargs": dict(env_kwargs or {}), "n_envs": n_envs}
     if isinstance(env, VectorCommChannel):
