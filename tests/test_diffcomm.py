@@ -309,8 +309,8 @@ def test_logs_the_fixed_keys(tmp_path):
 # ---------------------------------------------------------------------------------------------------------------
 # reinforce: the paper's RCL in the same actor-critic
 # ---------------------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("entropy_coef", [0.0, 0.1])
-def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy_coef, monkeypatch):
+@pytest.mark.parametrize("entropy_coef, num_agents", [(0.0, 2), (0.1, 2), (0.0, 3)])
+def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy_coef, num_agents, monkeypatch):
     """∂loss/∂(message-head bias) = −Σ (b − p)·Σ_{j≠i} A_j(t+1) / (T·N·K) − c·Σ p(1−p)·log((1−p)/p) / (T·N·K)."""
     probabilities = []
     original_encode = ReinforceEstimator.encode
@@ -321,7 +321,8 @@ def test_reinforce_gradient_on_the_message_head_is_the_reinforce_formula(entropy
 
     monkeypatch.setattr(ReinforceEstimator, "encode", spy)
     model = small_model("reinforce", n_envs=3, n_steps=5, message_length=2, levels=4,
-                        estimator_kwargs={"entropy_coef": entropy_coef}, env_kwargs={"size": 3, "max_cycles": 3})
+                        estimator_kwargs={"entropy_coef": entropy_coef},
+                        env_kwargs={"size": 3, "max_cycles": 3, "num_agents": num_agents})
     rollout = model.collect_rollouts()
     assert rollout.dones.any()  # episode ends inside the rollout: their bits are never received
     loss, _ = model.loss(rollout)
@@ -450,6 +451,27 @@ def test_resume_with_an_episode_budget(tmp_path):
     interrupted.save(tmp_path / "model.pt")
     resumed = DiffComm.load(tmp_path / "model.pt").learn(total_episodes=40 - interrupted.num_episodes,
                                                          reset_num_timesteps=False)
+    assert same_run(uninterrupted, resumed)
+
+
+def test_a_run_killed_after_a_periodic_checkpoint_resumes_exactly(tmp_path):
+    from baselines.callbacks import PeriodicCheckpoint
+
+    uninterrupted = small_model().learn(total_episodes=40)
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_third_update(model):
+        if model.num_timesteps == 3 * 32:
+            raise Killed
+
+    with pytest.raises(Killed):
+        small_model().learn(total_episodes=40, callback=[PeriodicCheckpoint(tmp_path / "model.pt", 0),
+                                                         kill_after_third_update])
+    resumed = DiffComm.load(tmp_path / "model.pt")
+    assert resumed.num_timesteps == 3 * 32
+    resumed.learn(total_episodes=40 - resumed.num_episodes, reset_num_timesteps=False)
     assert same_run(uninterrupted, resumed)
 
 

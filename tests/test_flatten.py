@@ -4,6 +4,7 @@ import warnings
 from typing import ClassVar
 
 import numpy as np
+import pettingzoo
 import pytest
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -11,7 +12,7 @@ from pettingzoo.test import api_test as _aec_api_check
 from pettingzoo.test import parallel_api_test as _parallel_api_check
 from pettingzoo.utils import parallel_to_aec
 
-from wrappers.comm import CommChannel, NoisyChannel
+from wrappers.comm import CommChannel
 from wrappers.flatten import FlattenComm
 from wrappers.noise import BitFlip
 
@@ -67,6 +68,10 @@ class Counter(ParallelEnv):
         pass
 
 
+# pettingzoo < 1.25's AEC api_test reads observation_space(agent)["observation"] of every Dict observation space
+OLD_AEC_API_TEST = tuple(int(part) for part in pettingzoo.__version__.split(".")[:2]) < (1, 25)
+
+
 def flat_action(first, bits):
     return np.array([first, *bits], dtype=np.int64)
 
@@ -76,13 +81,14 @@ def flat_action(first, bits):
 @pytest.mark.parametrize("noisy", [False, True])
 def test_pettingzoo_parallel_and_aec_api(observation, dict_obs, noisy):
     def build():
-        comm = CommChannel(Counter(dict_obs=dict_obs), message_bits=5)
-        return FlattenComm(NoisyChannel(comm, BitFlip(0.1)) if noisy else comm, observation=observation)
+        comm = CommChannel(Counter(dict_obs=dict_obs), message_bits=5, noise=BitFlip(0.1) if noisy else None)
+        return FlattenComm(comm, observation=observation)
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _parallel_api_check(build(), num_cycles=40)
-        _aec_api_check(parallel_to_aec(build()), num_cycles=40)
+        if not (observation == "dict" and dict_obs and OLD_AEC_API_TEST):
+            _aec_api_check(parallel_to_aec(build()), num_cycles=40)
 
 
 def test_action_space_is_multidiscrete_keeping_the_start():
@@ -142,8 +148,8 @@ def test_dict_mode_is_single_level():
     [
         (np.array([1, 0, 1]), ValueError, r"shape \(4,\), got shape \(3,\)"),
         (np.array([1.0, 0.0, 1.0, 0.0]), TypeError, "float64"),
-        (np.array([0, 0, 1, 0]), ValueError, r"in \[1, 5\), got np.int64\(0\)"),
-        (np.array([5, 0, 1, 0]), ValueError, r"got np.int64\(5\)"),
+        (np.array([0, 0, 1, 0]), ValueError, r"in \[1, 5\), got 0"),
+        (np.array([5, 0, 1, 0]), ValueError, r"got 5$"),
         (np.array([2, 0, 3, 0]), ValueError, r"only 0 and 1, got values \[3\]"),
     ],
     ids=["shape", "float", "below", "above", "bit"],
@@ -164,3 +170,16 @@ def test_bad_constructions_are_refused():
         FlattenComm(Counter())
     with pytest.raises(TypeError, match=r"Discrete original action space, got Box\(-1.0, 1.0"):
         FlattenComm(CommChannel(Counter(box_actions=True)))
+
+
+def test_multidiscrete_message_spaces_flatten_alike():
+    binary = FlattenComm(CommChannel(Counter(), message_bits=3))
+    discrete = FlattenComm(CommChannel(Counter(), message_bits=3, message_space="multidiscrete"))
+    assert discrete.action_space("agent_0") == binary.action_space("agent_0")
+    assert discrete.observation_space("agent_0") == binary.observation_space("agent_0")
+    for env in (binary, discrete):
+        env.reset(seed=0)
+    actions = {"agent_0": flat_action(4, [1, 0, 1]), "agent_1": flat_action(2, [0, 1, 1])}
+    expected, got = binary.step(actions)[0], discrete.step(actions)[0]
+    for agent, observation in expected.items():
+        np.testing.assert_array_equal(got[agent], observation)
