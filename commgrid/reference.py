@@ -16,8 +16,8 @@ Movement: an agent takes a Manhattan-improving move towards its target, the axis
 other improving axis when that cell is occupied (by an agent that has already moved this step, or one that moves
 later), else a side step, else it stays. Agents decide in agent order, as the world resolves their moves.
 
-Measured with :func:`search_reference` (10×10, 2 agents, sensor range 1, 10,000 episodes, seed 0): ``sweep`` 26.64 ±
-0.11 steps, ``split`` 21.37 ± 0.11 (mean ± standard error), every episode solved: messages can save about 20%.
+Measured with :func:`search_reference` (10×10, 2 agents, sensor range 1, 10,000 episodes, seed 0): ``sweep`` 26.33 ±
+0.11 steps, ``split`` 21.30 ± 0.11 (mean ± standard error), every episode solved: messages can save about 20%.
 
 Example:
     >>> levels = search_reference(episodes=200, seed=0)
@@ -70,7 +70,8 @@ class SearchReferencePolicy:
     """A reference search policy for B worlds of :class:`~commgrid.tasks.coordinated_search.CoordinatedSearchWorld`.
 
     It keeps what each agent has seen and what it knows of its goal, and reads positions and goals from the world
-    (goals only as far as the policy's agents could have seen or been told them).
+    (goals only as far as the policy's agents could have seen or been told them). Memory: a few arrays of
+    (B, K, size²).
 
     Args:
         world: the worlds to act in (already reset).
@@ -93,7 +94,6 @@ class SearchReferencePolicy:
         self._moves = move_table(size)
         rows, cols = np.divmod(np.arange(cells), size)
         self._rows, self._cols = rows, cols
-        self._manhattan = np.abs(rows[:, None] - rows) + np.abs(cols[:, None] - cols)
         b, k = world.num_worlds, world.num_agents
         self.seen = np.zeros((b, k, cells), dtype=bool)
         self.known = np.zeros((b, k), dtype=bool)
@@ -115,7 +115,10 @@ class SearchReferencePolicy:
     def _observe(self) -> None:
         """Record what every agent sees from where it stands, and the goals it learns or is told."""
         world = self.world
-        visible = world.visible_table[world.pos]  # (B, K, cells): cells within sensor range of each agent
+        rows, cols = self._rows, self._cols
+        here_rows, here_cols = rows[world.pos][..., None], cols[world.pos][..., None]
+        # (B, K, cells): the cells within sensor range (Chebyshev) of each agent
+        visible = np.maximum(np.abs(rows - here_rows), np.abs(cols - here_cols)) <= world.sensor_range
         self.seen |= visible
         self.known |= self._told
         sees_goal = np.take_along_axis(visible, world.goal[:, None, :], axis=2)  # [w, i, j]: i sees j's goal
@@ -126,7 +129,9 @@ class SearchReferencePolicy:
     def _targets(self) -> np.ndarray:
         """(B, K) the cell each agent walks to: its goal when known, else the nearest unseen cell (its band first)."""
         world = self.world
-        distance = self._manhattan[world.pos]  # (B, K, cells)
+        rows, cols = self._rows, self._cols
+        distance = (np.abs(rows - rows[world.pos][..., None])
+                    + np.abs(cols - cols[world.pos][..., None]))  # (B, K, cells): Manhattan distance to every cell
         unseen = ~self.seen
         in_band = unseen & self.band
         candidates = np.where(in_band.any(axis=2, keepdims=True), in_band, unseen)

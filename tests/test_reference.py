@@ -9,7 +9,7 @@ from commgrid.reference import SearchReferencePolicy, search_reference, simulate
 from commgrid.tasks.coordinated_search import CoordinatedSearchWorld
 
 # measured on 10,000 episodes of seed 0 (the module docstring); tolerances are 4 standard errors of 2,000 episodes
-SWEEP_MEAN, SPLIT_MEAN, STD = 26.64, 21.37, 10.9
+SWEEP_MEAN, SPLIT_MEAN, STD = 26.33, 21.30, 10.9
 
 
 def test_levels_match_the_documented_means():
