@@ -24,7 +24,7 @@ def python_blocks() -> list:
     for number, line in enumerate(lines):
         if line.startswith("#"):
             heading = line.lstrip("# ").strip()
-        if line.strip() == "```python":
+        if line.strip() == "```python" and heading != "Quickstart":  # the quickstart has a test of its own
             end = lines.index("```", number + 1)
             skipped = number > 0 and lines[number - 1].startswith(SKIP_MARK)
             marks = [pytest.mark.skip(reason=lines[number - 1])] if skipped else []
