@@ -393,8 +393,9 @@ def _none_or(convert: Callable[[str], Any], text: str) -> Any:
 # parser
 # ---------------------------------------------------------------------------------------------------------------
 def _add_env_options(parser: argparse.ArgumentParser, default_env: str | None) -> None:
-    parser.add_argument("--env", default=default_env, choices=commgrid.ALL_COMM_IDS,
-                        help="comm env id (default: %(default)s)")
+    parser.add_argument("--env", default=default_env, choices=commgrid.ALL_COMM_IDS, metavar="ID",
+                        help="a comm id of commgrid.ALL_COMM_IDS, e.g. commgrid/HiddenGoalNoisyComm-v0, "
+                             "commgrid/CoordinatedSearchObstaclesComm-v0 (default: %(default)s)")
     parser.add_argument("--size", type=_positive_int, help="grid size (the id's default: 10)")
     parser.add_argument("--num-agents", type=_positive_int, help="agents K (default 2)")
     parser.add_argument("--max-cycles", type=_positive_int, help="episode step limit (default 256)")
