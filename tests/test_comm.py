@@ -512,3 +512,39 @@ def test_a_refused_seed_changes_nothing(noise, seed, error):
 
     np.testing.assert_array_equal(run(bad_call=True), run(bad_call=False))
     assert CommChannel(LineWalk(), 4).reset(seed=np.uint64(2**64 - 1))[0]["walker_0"]["messages"].tolist() == [0] * 8
+
+
+@pytest.mark.parametrize("noise", [None, BitFlip(0.1, 0.05)], ids=["clean", "noisy"])
+def test_kept_observations_and_sent_messages_are_never_written_later(noise):
+    """PettingZoo users keep observations: a later step must not change them, nor the message arrays they sent."""
+    env = CommChannel(LineWalk(num_agents=3, max_cycles=50), 8, noise=noise)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    kept = []
+    for _ in range(20):
+        messages = random_messages(env, rng)
+        sent = {agent: message.copy() for agent, message in messages.items()}
+        observations, *_ = env.step(comm_actions(messages))
+        kept.append((observations, {agent: obs["messages"].copy() for agent, obs in observations.items()}))
+        for agent, message in messages.items():
+            np.testing.assert_array_equal(message, sent[agent])
+    for observations, copies in kept:
+        for agent, obs in observations.items():
+            np.testing.assert_array_equal(obs["messages"], copies[agent])
+
+
+def test_actions_in_any_key_order_deliver_alike():
+    """The fast path takes the actions of every agent in any order; the inner env sees the same actions."""
+    envs = [CommChannel(LineWalk(num_agents=3), 4, noise=BitFlip(0.2)) for _ in range(2)]
+    for env in envs:
+        env.reset(seed=3)
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        actions = comm_actions(random_messages(envs[0], rng), {a: int(rng.integers(5)) for a in envs[0].agents})
+        if not all(env.agents for env in envs):
+            break
+        forward, *_ = envs[0].step(actions)
+        backward, *_ = envs[1].step(dict(reversed(list(actions.items()))))
+        for agent in forward:
+            np.testing.assert_array_equal(forward[agent]["messages"], backward[agent]["messages"])
+    assert envs[0].env.received_actions == envs[1].env.received_actions

@@ -11,6 +11,7 @@ from gymnasium import spaces
 import commgrid
 from commgrid import COMM_ENV_IDS, GridVectorEnv, HiddenGoal
 from wrappers import BitFlip, CommChannel, GilbertElliott, MessageDrop, VectorCommChannel
+from wrappers.comm import BLOCK_BITS
 
 
 def make(face, env_id, **kwargs):
@@ -58,8 +59,9 @@ def test_comm_ids_carry_the_paper_settings(env_id, noise):
     ],
 )
 def test_both_faces_deliver_the_same_bits(noise_factory):
-    """1200 steps: for the memoryless models, over three blocks of drawn-ahead masks (341 steps of 24 bits each)."""
-    bits, seed = 12, 21
+    """For the memoryless models, over three blocks of drawn-ahead masks (819 steps of 80 bits each)."""
+    bits, seed = 40, 21
+    steps_per_block = BLOCK_BITS // (2 * bits)
     kwargs = {"size": 5, "max_cycles": 20}
     env = CommChannel(HiddenGoal(**kwargs), message_bits=bits, noise=noise_factory())
     venv = VectorCommChannel(GridVectorEnv(HiddenGoal, 1, **kwargs), bits, noise=noise_factory())
@@ -67,7 +69,7 @@ def test_both_faces_deliver_the_same_bits(noise_factory):
     vobs, _ = venv.reset(seed=seed)
     rng = np.random.default_rng(0)
     episodes = 0
-    for _ in range(1200):
+    for _ in range(2 * steps_per_block + 50):
         for i, agent in enumerate(env.possible_agents):
             np.testing.assert_array_equal(obs[agent]["messages"], vobs["messages"][0, i])
             np.testing.assert_array_equal(obs[agent]["observation"], vobs["observation"][0, i])
@@ -81,7 +83,7 @@ def test_both_faces_deliver_the_same_bits(noise_factory):
             for i, agent in enumerate(env.possible_agents):
                 np.testing.assert_array_equal(obs[agent]["messages"], info["final_messages"][0, i])
             obs, _ = env.reset()
-    assert episodes > 30
+    assert episodes > 80
 
 
 def test_batched_timing_routing_and_reset():
@@ -177,12 +179,13 @@ def test_pickled_and_copied_noisy_envs_continue_identically_mid_block(env_id):
         message = {a: rng.integers(0, 2, 40).astype(np.int8) for a in env.agents}
         return {a: {"action": int(rng.integers(5)), "message": message[a]} for a in env.agents}
 
+    steps_per_block = BLOCK_BITS // (2 * 40)
     for _ in range(30):  # part-way through the first block of drawn-ahead masks
         if not env.agents:
             env.reset()
         env.step(random_actions())
     clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
-    for _ in range(300):  # and across the next block boundaries
+    for _ in range(2 * steps_per_block):  # and across the next block boundaries
         if not env.agents:
             for e in (env, *clones):
                 e.reset()

@@ -68,13 +68,25 @@ from wrappers.routing import (
     unroute,
 )
 
-__all__ = ["ACTION_KEYS", "MESSAGE_SPACES", "CommChannel", "NoisyChannel", "bit_space", "check_noise"]
+__all__ = [
+    "ACTION_KEYS",
+    "BLOCK_BITS",
+    "MESSAGE_SPACES",
+    "CommChannel",
+    "NoisyChannel",
+    "bit_space",
+    "channel_noise",
+    "check_noise",
+]
 
 ACTION_KEYS = ("action", "message")
 MESSAGE_SPACES = ("multibinary", "multidiscrete")
 _ACTION_KEY_SET = frozenset(ACTION_KEYS)
 _ZERO_ONE_BYTES = b"\x00\x01"
 STRIP_BACKGROUND = 128
+BLOCK_BITS = 1 << 16
+"""Bits of flip masks both faces draw ahead per block (:class:`wrappers.noise.DrawnAhead`): a block of 64 Ki bits
+serves 819 steps of a 40-bit, two-agent world, so drawing it costs a few hundredths of a microsecond per step."""
 
 
 def bit_space(kind: str, bits: int) -> spaces.Space:
@@ -114,6 +126,17 @@ def check_noise(noise: object) -> ChannelNoise | None:
 def _not_lowest_bit(dtype: np.dtype) -> np.ndarray:
     """0-d array of ``dtype`` with every bit but the lowest set: ``x & it`` is zero exactly for x in {0, 1}."""
     return np.array(~1, dtype=np.int64).astype(dtype)
+
+
+def channel_noise(noise: ChannelNoise | None) -> DrawnAhead | None:
+    """The model both faces corrupt with: ``noise`` drawn ahead in blocks of :data:`BLOCK_BITS`, or None.
+
+    Example:
+        >>> from wrappers.noise import BitFlip
+        >>> channel_noise(BitFlip(0.1))
+        DrawnAhead(BitFlip(p01=0.1, p10=0.1), block_bits=65536)
+    """
+    return None if noise is None else DrawnAhead(noise, BLOCK_BITS)
 
 
 def _as_bits(messages: np.ndarray) -> np.ndarray | None:
@@ -230,7 +253,7 @@ class CommChannel(_ChannelWrapper):
             )
         super().__init__(env)
         self.message_bits = message_bits
-        self._noise = None if noise is None else DrawnAhead(noise)
+        self._noise = channel_noise(noise)
         self._rng: np.random.Generator | None = None
         self._was_reset = False
         self._agent_index = {agent: index for index, agent in enumerate(agents)}
@@ -251,6 +274,7 @@ class CommChannel(_ChannelWrapper):
         self._senders = np.zeros(len(agents), dtype=bool)
         self._all_senders = np.ones(len(agents), dtype=bool)
         self._all_senders.setflags(write=False)
+        self._requires_distance = noise is not None and noise.requires_distance
 
     def observation_space(self, agent: Any) -> spaces.Dict:
         """The shared ``Dict(observation=..., messages=MultiBinary((K-1)*bits))`` space.
@@ -352,46 +376,58 @@ class CommChannel(_ChannelWrapper):
             >>> actions = {a: {"action": 0, "message": np.ones(40, np.int8)} for a in env.agents}  # doctest: +SKIP
             >>> obs, rewards, terminations, truncations, infos = env.step(actions)  # doctest: +SKIP
         """
-        if not isinstance(actions, dict) and not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         if not self._was_reset:
             raise ValueError("step() called before reset()")
         live_agents = self.env.agents
         parts = self._split_every_action(actions, live_agents)
-        if parts is None:  # not one valid action per agent in order: check one by one, which also names the error
+        if parts is None:  # not one valid action per possible agent: check one by one, which also names the error
             parts = self._split_some_actions(actions, live_agents)
         inner_actions, links, senders = parts
         observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
         self._links, self._senders = links, self._all_senders if senders is None else senders
         if self._noise is None:
-            self._received = links
+            received = links
         else:
-            distance = self._link_distances(observations, senders) if self.noise.requires_distance else None
-            self._received = corrupt_links(links, self._noise, self._rng, distance, senders)
+            distance = self._link_distances(observations, senders) if self._requires_distance else None
+            received = corrupt_links(links, self._noise, self._rng, distance, senders)
+        self._received = received
         if self.count_corrupted:
             infos = self._with_counts(infos, observations)
-        return self._with_messages(observations, self._received), rewards, terminations, truncations, infos
+        return self._with_messages(observations, received), rewards, terminations, truncations, infos
 
     def _split_every_action(
         self, actions: Mapping[Any, Any], live_agents: list
     ) -> tuple[dict, np.ndarray, None] | None:
-        """The fast path: every possible agent acts, in order, with well-formed actions; None otherwise.
+        """The fast path: every possible agent acts with a well-formed action; None otherwise.
 
         The messages are stacked straight onto the links, so the one ``np.array`` that checks them also routes them.
+        The inner env gets the actions in ``possible_agents`` order.
         """
-        if list(actions) != self._agents or len(live_agents) != len(self._agents):
+        agents = self._agents
+        if len(actions) != len(agents) or len(live_agents) != len(agents):
             return None
         inner_actions, messages = {}, []
-        for agent, action in actions.items():
-            if type(action) is not dict or action.keys() != _ACTION_KEY_SET:
-                return None
-            inner_actions[agent] = action["action"]
-            messages.append(action["message"])
         try:
+            for agent in agents:
+                action = actions[agent]
+                if type(action) is not dict or len(action) != 2:
+                    return None
+                inner_actions[agent] = action["action"]
+                messages.append(action["message"])
             links = stack_on_links(messages)
-        except (TypeError, ValueError):  # ragged or not numeric: the slow path says which
+        except (KeyError, TypeError, ValueError):  # a missing key, or ragged or not numeric: the slow path says which
             return None
-        clean = _as_bits(links) if links.shape == self._stacked_shape else None
+        if links.shape != self._stacked_shape:
+            return None
+        dtype = links.dtype
+        if dtype.itemsize == 1 and dtype.kind in "biu":  # the common case, checked without a numpy call
+            if links.tobytes().translate(None, _ZERO_ONE_BYTES):
+                return None
+            # np.array made ``links`` afresh, so it is C-contiguous and its bytes can be read as bool links directly
+            return inner_actions, np.ndarray(self._link_bits_shape, np.bool_, links), None
+        clean = _as_bits(links)
         if clean is None:
             return None
         return inner_actions, clean.reshape(self._link_bits_shape), None
@@ -452,12 +488,13 @@ class CommChannel(_ChannelWrapper):
         return link_distance(grid, self.distance_metric)
 
     def _with_messages(self, observations: Mapping[Any, Any], received: np.ndarray) -> dict:
+        """Fresh ``{"observation", "messages"}`` dicts; each agent's messages are a view of its row of ``received``."""
         rows = received.reshape(self._row_shape).view(np.int8)
         index = self._agent_index
-        return {
-            agent: {"observation": observation, "messages": rows[index[agent]]}
-            for agent, observation in observations.items()
-        }
+        nested = {}
+        for agent, observation in observations.items():
+            nested[agent] = {"observation": observation, "messages": rows[index[agent]]}
+        return nested
 
     def _with_counts(self, infos: Mapping[Any, Any], observations: Mapping[Any, Any]) -> dict:
         """The infos, with the last step's corrupted-bit count added for every agent that observes."""

@@ -7,8 +7,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from wrappers._checks import check_choice, positive_int
-from wrappers.comm import MESSAGE_SPACES, bit_space, check_noise
-from wrappers.noise import ChannelNoise, DrawnAhead
+from wrappers.comm import MESSAGE_SPACES, bit_space, channel_noise, check_noise
+from wrappers.noise import ChannelNoise
 from wrappers.routing import channel_generator, check_distance_metric, deliver, link_distance
 
 __all__ = ["BatchedEnv", "VectorCommChannel"]
@@ -83,7 +83,7 @@ class VectorCommChannel:
         self.distance_metric = check_distance_metric(distance_metric)
         self.message_space = check_choice("message_space", message_space, MESSAGE_SPACES)
         self.venv = venv
-        self._noise = None if noise is None else DrawnAhead(noise)
+        self._noise = channel_noise(noise)
         self.num_envs = positive_int("venv.num_envs", venv.num_envs)
         self.num_agents = positive_int("venv.num_agents", venv.num_agents)
         if self.num_agents < 2:
