@@ -195,3 +195,20 @@ def test_pickled_and_copied_noisy_envs_continue_identically_mid_block(env_id):
             got, *_ = clone.step(actions)
             for agent in expected:
                 np.testing.assert_array_equal(got[agent]["messages"], expected[agent]["messages"])
+
+
+@pytest.mark.parametrize("noise", [None, BitFlip(0.1, 0.05)], ids=["clean", "noisy"])
+def test_batched_messages_are_new_arrays_that_later_steps_leave_alone(noise):
+    venv = VectorCommChannel(GridVectorEnv(HiddenGoal, 4, size=5, max_cycles=3), 6, noise=noise)
+    obs, _ = venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    kept = [(obs["messages"], obs["messages"].copy())]
+    for _ in range(7):  # past two episode ends, where finished worlds' messages are zeroed
+        sent = rng.random((4, 2, 6)) < 0.5
+        obs, _, _, truncated, info = venv.step(np.zeros((4, 2), dtype=np.int64), sent)
+        assert obs["messages"].dtype == np.int8 and obs["messages"].flags.writeable
+        if truncated.any():
+            assert not obs["messages"][info["final_index"]].any()
+        kept.append((obs["messages"], obs["messages"].copy()))
+    for messages, copy in kept:
+        np.testing.assert_array_equal(messages, copy)

@@ -33,8 +33,9 @@ class VectorCommChannel:
     world here and the PettingZoo face deliver the same bits for the same seed.
 
     Observations are a dict: ``"observation"`` the env's (N, K, ...) observation and ``"messages"`` the received bits
-    (N, K, (K-1)·bits) int8, sender-major. What agent i sends at step t is received in the observation step t returns;
-    a world that finished resets with zero messages, and the messages delivered on its last step are in
+    (N, K, (K-1)·bits) int8, sender-major, a new array every step (one kept from an earlier step never changes; the
+    env's ``"observation"`` may be its own buffer). What agent i sends at step t is received in the observation step t
+    returns; a world that finished resets with zero messages, and the messages delivered on its last step are in
     ``info["final_messages"]`` beside ``info["final_obs"]``. Noise-dependent on distance reads the positions after the
     move, as the PettingZoo face does.
 
@@ -92,8 +93,10 @@ class VectorCommChannel:
         self.single_messages_space = bit_space(self.message_space, (self.num_agents - 1) * self.message_bits)
         self._shape = (self.num_envs, self.num_agents, self.message_bits)
         self._link_shape = (self.num_envs, self.num_agents, self.num_agents - 1)
-        self._received = np.zeros((self.num_envs, self.num_agents, (self.num_agents - 1) * self.message_bits), np.int8)
+        self._messages_shape = (self.num_envs, self.num_agents, (self.num_agents - 1) * self.message_bits)
+        self._received = np.zeros(self._messages_shape, np.int8)
         self._rng: np.random.Generator | None = None
+        self._requires_distance = noise is not None and noise.requires_distance
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
@@ -111,7 +114,7 @@ class VectorCommChannel:
         self._rng = rng
         if self._noise is not None:
             self._noise.reset(self._rng, self._link_shape)
-        self._received[:] = 0
+        self._received = np.zeros(self._messages_shape, np.int8)  # what was delivered last (read by some tests)
         return {"observation": obs, "messages": self._received}, info
 
     def step(
@@ -127,18 +130,22 @@ class VectorCommChannel:
         sent = self._check_messages(messages)
         obs, rewards, terminated, truncated, info = self.venv.step(actions)
         distance = None
-        if self.noise is not None and self.noise.requires_distance:
+        if self._requires_distance:
             distance = link_distance(self.venv.positions(), self.distance_metric)
-        self._received[:] = deliver(sent, self._noise, self._rng, distance)
+        received = deliver(sent, self._noise, self._rng, distance)  # a new array each step, handed out as int8
+        if not received.flags.writeable:  # a noise model may hand back a read-only array
+            received = received.copy()
+        received = received.view(np.int8)
         if "final_index" in info:
             index = info["final_index"]
-            info["final_messages"] = self._received[index].copy()
-            self._received[index] = 0
-            if self._noise is not None:
+            info["final_messages"] = received[index]  # indexing by an index array copies
+            received[index] = 0
+            if self._noise is not None and not self._noise.memoryless:  # a memoryless model has nothing to reset
                 mask = np.zeros(self.num_envs, dtype=bool)
                 mask[index] = True
                 self._noise.reset(self._rng, self._link_shape, mask)
-        return {"observation": obs, "messages": self._received}, rewards, terminated, truncated, info
+        self._received = received
+        return {"observation": obs, "messages": received}, rewards, terminated, truncated, info
 
     def _check_messages(self, messages: np.ndarray) -> np.ndarray:
         messages = np.asarray(messages)
