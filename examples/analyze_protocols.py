@@ -82,8 +82,8 @@ def convert_legacy(path: Path) -> bool:
 
 SWEEP = [None, 0.05, 0.1, 0.2, 0.3]  # symmetric flip probabilities (None: noise-free)
 SWEEP_MODELS = {"dither": "dither (trained noise-free)", "noisy_dither": "noisy_dither (trained on BitFlip(0.1, 0.05))",
-                "real": "real (analog link: bit noise does not apply)", "reinforce": "reinforce (RCL, noise-free)",
-                "none": "none (no communication)"}
+                "real": "real (analog link: bit noise does not apply)", "reinforce": "reinforce (RCL, noise-free)"}
+# (the no-communication model sends nothing, so every channel gives its protocols.md length)
 REPORT_MODELS = {"dither": CLEAN, "noisy_dither": NOISY, "real": CLEAN, "reinforce": CLEAN, "none": CLEAN}
 EVAL_SEED = 12345
 
@@ -204,16 +204,18 @@ def _reported(name: str, env_id: str, episodes: int, force: bool) -> dict | None
     return saved
 
 
-def reports(episodes: int, force: bool = False) -> None:
+def reports(episodes: int, figure7_episodes: int, force: bool = False) -> None:
     """Protocol reports of the figure-5 models and of figure 7's message length × levels."""
-    for title, models in (("protocols", {name: (name, env) for name, env in REPORT_MODELS.items()}),
-                          ("figure7", {label: (name, CLEAN) for label, name in FIGURE7.items()})):
+    for title, models, count in (
+        ("protocols", {name: (name, env) for name, env in REPORT_MODELS.items()}, episodes),
+        ("figure7", {label: (name, CLEAN) for label, name in FIGURE7.items()}, figure7_episodes),
+    ):
         rows = []
         for label, (name, env_id) in models.items():
-            report = _reported(name, env_id, episodes, force)
+            report = _reported(name, env_id, count, force)
             if report is not None:
                 rows.append(_report_row(label, report))
-        _write(RESULTS / f"{title}.md", f"10×10 hidden goal, {episodes} episodes, seed {EVAL_SEED}; bits, ± standard "
+        _write(RESULTS / f"{title}.md", f"10×10 hidden goal, {count} episodes, seed {EVAL_SEED}; bits, ± standard "
                                         f"error over episodes\n\n{REPORT_HEADER}\n" + "\n".join(rows) + "\n")
 
 
@@ -225,6 +227,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes per model and channel")
     parser.add_argument("--report-episodes", type=int, default=1000,
                         help="episodes recorded per protocol report (the decoder wants ~10 per goal cell per half)")
+    parser.add_argument("--figure7-episodes", type=int, default=1000, help="episodes per figure-7 protocol report")
     parser.add_argument("--force", action="store_true", help="re-run sweeps and reports saved as JSON")
     parser.add_argument("--convert", action="store_true", help="rewrite models saved by torch.save as checkpoints")
     args = parser.parse_args()
@@ -240,7 +243,7 @@ def main() -> None:
     if args.stage in ("all", "sweep"):
         sweep(args.episodes, args.force)
     if args.stage in ("all", "reports"):
-        reports(args.report_episodes, args.force)
+        reports(args.report_episodes, args.figure7_episodes, args.force)
 
 
 if __name__ == "__main__":
