@@ -33,7 +33,8 @@ MODELS = {
     "fig7_5x2": (CLEAN, "dither", 5, 2, 1_000_000),
     "fig7_2x2": (CLEAN, "dither", 2, 2, 1_000_000),
 }
-FIGURE7 = {"10×16": "fig7_10x16", "10×8": "fig7_10x8", "10×4": "fig7_10x4", "10×2": "fig7_10x2",
+FIGURE7 = {"10×16 (the 3M-step figure-5 model)": "dither",
+           "10×16": "fig7_10x16", "10×8": "fig7_10x8", "10×4": "fig7_10x4", "10×2": "fig7_10x2",
            "5×2": "fig7_5x2", "2×2": "fig7_2x2"}
 
 

@@ -36,8 +36,9 @@ def goal_bits(goal: np.ndarray, width: int) -> np.ndarray:
 
 
 def decoder_allowance(classes: int, features: int, samples: int) -> float:
-    """Excess held-out log loss (bits) allowed to a decoder fit on a 0.8 share of half the samples: twice the
-    asymptotic P / (2 n ln 2) of a model with the posterior's P = (classes − 1)(features + 1) parameters."""
+    """Excess held-out log loss (bits) allowed to a decoder fit on a 0.8 share of half the independent samples: twice
+    the asymptotic P / (2 n ln 2) of a model with the posterior's P = (classes − 1)(features + 1) parameters. In an
+    env the independent draws of the target are the episodes × links (a goal is fixed for its episode)."""
     fitted = 0.8 * samples / 2
     return 2 * (classes - 1) * (features + 1) / (2 * fitted * math.log(2))
 
@@ -194,7 +195,7 @@ def test_report_of_a_copy_of_the_goal_carries_the_goal_entropy():
     h = report.target_entropy_bits
     assert abs(h.value - 4.0) < 4 * h.se + 0.01
     mi = report.mutual_information_bits
-    assert h.value - decoder_allowance(16, 4, report.samples) - 4 * mi["decoder"].se <= mi["decoder"].value
+    assert h.value - decoder_allowance(16, 4, 2 * report.episodes) - 4 * mi["decoder"].se <= mi["decoder"].value
     assert mi["decoder"].value <= h.value + 4 * mi["decoder"].se
     assert mi["message_plugin"].value == pytest.approx(h.value, abs=1e-9)
     for element in mi["per_element"]:
@@ -208,7 +209,7 @@ def test_report_of_a_copy_of_the_goal_carries_the_goal_entropy():
 def test_report_of_an_independent_message_carries_nothing():
     report = protocol_report(GoalTeller("independent"), HIDDEN, n_episodes=400, seed=1, **REPORT)
     mi = report.mutual_information_bits
-    assert -decoder_allowance(16, 4, report.samples) <= mi["decoder"].value <= 4 * mi["decoder"].se
+    assert -decoder_allowance(16, 4, 2 * report.episodes) <= mi["decoder"].value <= 4 * mi["decoder"].se
     assert abs(mi["message_plugin"].value) < 4 * mi["message_plugin"].se + 0.01
     assert abs(report.message_entropy_bits["per_message"].value - 4.0) < 0.02
 
@@ -220,7 +221,7 @@ def test_report_of_a_noisy_copy_matches_the_binary_symmetric_channel(p):
     mi = report.mutual_information_bits
     assert abs(mi["message_plugin"].value - expected) < 4 * mi["message_plugin"].se + 0.01
     decoder = mi["decoder"]
-    assert expected - decoder_allowance(16, 4, report.samples) - 4 * decoder.se <= decoder.value
+    assert expected - decoder_allowance(16, 4, 2 * report.episodes) - 4 * decoder.se <= decoder.value
     assert decoder.value <= expected + 4 * decoder.se
 
 
@@ -230,7 +231,7 @@ def test_report_through_a_noisy_channel_bounds_what_arrives():
     mi = report.mutual_information_bits
     expected = 4 * (1 - binary_entropy(p))
     received = mi["decoder_received"]
-    assert expected - decoder_allowance(16, 4, report.samples) - 4 * received.se <= received.value
+    assert expected - decoder_allowance(16, 4, 2 * report.episodes) - 4 * received.se <= received.value
     assert received.value <= expected + 4 * received.se
     assert mi["decoder"].value > received.value + 1.0  # what was sent still carries the whole goal
 
