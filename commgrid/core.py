@@ -1,16 +1,18 @@
-"""The batched grid world: positions, goals, sequential moves, rewards and termination for B worlds at once.
+"""The batched grid world: positions, goals, obstacles, sequential moves, rewards and termination for B worlds at once.
 
 Every task in commgrid is a :class:`GridWorld` subclass that adds its observation planes. The rules live here once, as
-vectorised numpy over the batch; the PettingZoo face (:mod:`commgrid.parallel`) is the B = 1 view and the batched face
-(:mod:`commgrid.vector`) the B = N view, so both run the same code.
+vectorised numpy over the batch; the batched face (:mod:`commgrid.vector`) steps B = N worlds with
+:meth:`GridWorld.step` and the PettingZoo face (:mod:`commgrid.parallel`) one world with :meth:`GridWorld.step_one`,
+which reads the same tables from scalar Python (numpy's per-call cost dominates at B = 1).
 
 Conventions: a cell is the flat index ``row * size + col``; actions are 0 stay, 1 north (row - 1), 2 east (col + 1),
 3 south (row + 1), 4 west (col - 1).
 
-Each rule is one vectorised function: :func:`apply_moves` for movement, :func:`step_rewards` for rewards. For speed
-they are also tabulated once per grid size and shared by every world: :func:`joint_moves` over every joint position
-and joint action (when that table is small), :func:`relative_rewards` over every offset from the goal. A step is then
-a handful of gathers instead of dozens of array operations. Tests hold the tabulated and the direct paths equal.
+Each rule is one vectorised function: :func:`apply_moves` for movement (a loop over the K agents, vectorised over
+worlds), :func:`step_rewards` for rewards. For speed they are also tabulated and shared by every world of a setting
+(:func:`_shared`): :func:`joint_moves` over every joint position and joint action (when that table is small and there
+are no obstacles), :func:`relative_rewards` over every offset from the goal. Tests hold every tabulated and scalar
+path equal to the direct one.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import os
+import struct
 import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
@@ -31,6 +34,7 @@ from wrappers.routing import sender_index
 
 __all__ = [
     "ACTION_NAMES",
+    "MAX_OBSTACLE_DENSITY",
     "MOVES",
     "NUM_ACTIONS",
     "OBS_DTYPES",
@@ -44,20 +48,27 @@ __all__ = [
     "check_cells",
     "check_memory",
     "check_obs_dtype",
+    "check_obstacle_density",
     "distinct_cells",
+    "draw_layouts",
+    "free_cells_connected",
     "joint_moves",
     "joint_table_entries",
     "make_world",
     "move_codes",
     "move_table",
+    "obstacle_map",
     "padded_cells",
     "read_only",
     "relative_rewards",
+    "resolve_in_turn",
     "sender_index",
     "sequential_moves",
     "step_rewards",
     "team_reward",
+    "unmoved_codes",
     "validate_layout",
+    "well_formed",
 ]
 
 
@@ -79,6 +90,8 @@ MOVES = read_only([[0, 0], [-1, 0], [0, 1], [1, 0], [0, -1]])
 NUM_ACTIONS = len(MOVES)
 # a move code packs (cell, action, moved) as (padded cell * 5 + action) * 2 + moved, see move_codes
 _CODES_PER_CELL = 2 * NUM_ACTIONS
+MAX_OBSTACLE_DENSITY = 0.3
+"""The largest ``obstacle_density``: denser maps are rarely connected, so layouts would take long to draw."""
 OBS_DTYPES = ("float32", "uint8", "bool")
 """The observation dtypes a task can be built with (``obs_dtype``); the planes hold 0 and 1 in each."""
 
@@ -130,8 +143,11 @@ def _build_move_table(size: int) -> np.ndarray:
     return _frozen(np.where(on_grid, target_rows * size + target_cols, np.arange(size * size)[:, None]))
 
 
-def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Move agents one at a time in agent order; a move off the grid or onto an occupied cell is blocked.
+def apply_moves(
+    moves: np.ndarray, pos: np.ndarray, actions: np.ndarray, obstacles: np.ndarray | None = None
+) -> np.ndarray:
+    """Move agents one at a time in agent order; a move off the grid, onto an obstacle or onto an occupied cell is
+    blocked.
 
     This is the one statement of the movement rule: :class:`GridWorld` calls it (through :func:`sequential_moves`),
     or a table tabulated from it (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path
@@ -141,6 +157,7 @@ def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.n
         moves: the (cells, 5) table of :func:`move_table`.
         pos: (W, K) distinct cells per world.
         actions: (W, K) actions in [0, 5).
+        obstacles: optional (W, cells) bool obstacle maps.
 
     Returns:
         The new (W, K) cells.
@@ -149,7 +166,11 @@ def apply_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.n
         >>> apply_moves(move_table(3), np.array([[0, 1]]), np.array([[2, 2]])).tolist()  # agent 0 is blocked by 1
         [[0, 2]]
     """
-    return np.ascontiguousarray(sequential_moves(moves.reshape(-1), pos.T, actions.T).T)
+    pos_t = pos.T
+    targets = moves.reshape(-1).take(pos_t * NUM_ACTIONS + actions.T)
+    if obstacles is not None:
+        targets = np.where(np.take_along_axis(obstacles, targets.T, axis=1).T, pos_t, targets)
+    return np.ascontiguousarray(resolve_in_turn(targets, pos_t).T)
 
 
 def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -167,7 +188,17 @@ def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) ->
         >>> sequential_moves(move_table(3).reshape(-1), np.array([[0], [1]]), np.array([[2], [2]])).tolist()
         [[0], [2]]
     """
-    targets = moves.take(pos * NUM_ACTIONS + actions)
+    return resolve_in_turn(moves.take(pos * NUM_ACTIONS + actions), pos)
+
+
+def resolve_in_turn(targets: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """The loop of :func:`sequential_moves`: each agent in turn goes to its (K, W) target cell unless an agent
+    stands there (itself included, which is staying or a move off the grid).
+
+    Example:
+        >>> resolve_in_turn(np.array([[1], [2]]), np.array([[0], [1]])).tolist()  # 0 waits for 1, which leaves after
+        [[0], [2]]
+    """
     moved = np.array(pos, dtype=np.int64, order="C")
     for i in range(moved.shape[0]):
         target = targets[i]
@@ -187,6 +218,18 @@ def padded_cells(size: int) -> np.ndarray:
     """
     cells = np.arange(size * size)
     return _shared(("padded", size), lambda: _frozen(cells // size * (size - 1) + cells))
+
+
+def unmoved_codes(size: int) -> np.ndarray:
+    """The shared read-only table of :func:`move_codes` of every (cell, action) with ``moved`` False, indexed by
+    ``cell * 5 + action`` (a move that changed cell adds 1).
+
+    Example:
+        >>> int(unmoved_codes(3)[4 * 5 + 2]) + 1 == int(move_codes(3, np.array(4), np.array(2), np.array(True)))
+        True
+    """
+    cells, actions = np.arange(size * size)[:, None], np.arange(NUM_ACTIONS)
+    return _shared(("unmoved", size), lambda: _frozen(move_codes(size, cells, actions, False).reshape(-1)))
 
 
 def move_codes(size: int, pos: np.ndarray, actions: np.ndarray, moved: np.ndarray) -> np.ndarray:
@@ -516,15 +559,28 @@ class StepResult:
         return (self.actions != 0) & ~self.moved
 
 
+_FLOAT32 = struct.Struct("f")  # packing rounds to the nearest float32, as numpy's cast does
+
+
 def team_reward(agent_rewards: list[float]) -> float:
     """Σ_i r_i as the batched path computes it: summed in float64 (exact for the tables' float32 values, so in any
     order), then rounded once to float32.
 
     Example:
         >>> team_reward([-0.30000001192092896, -0.4000000059604645])
-        -0.699999988079071
+        -0.7000000476837158
     """
-    return float(np.float32(sum(agent_rewards)))
+    return _FLOAT32.unpack(_FLOAT32.pack(sum(agent_rewards)))[0]
+
+
+def check_obstacle_density(obstacle_density: Any) -> float:
+    """``obstacle_density`` as a float in [0, :data:`MAX_OBSTACLE_DENSITY`] (TypeError/ValueError naming it).
+
+    Example:
+        >>> check_obstacle_density(0.1)
+        0.1
+    """
+    return check_real("obstacle_density", obstacle_density, 0.0, MAX_OBSTACLE_DENSITY)
 
 
 def check_obs_dtype(obs_dtype: Any) -> np.dtype:
@@ -539,7 +595,10 @@ def check_obs_dtype(obs_dtype: Any) -> np.dtype:
     return np.dtype(check_choice("obs_dtype", obs_dtype, OBS_DTYPES))
 
 
-_REBUILT_ON_LOAD = ("_obs_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base")
+_REBUILT_ON_LOAD = (
+    "_obs_flat", "_obstacles_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base",
+    "_unmoved_codes",
+)
 
 
 class _SingleWorld:
@@ -559,6 +618,10 @@ class GridWorld(ABC):
         shared_reward: every agent receives the team sum Σ r_i when True, its own r_i otherwise.
         obs_dtype: the dtype of the observation planes (and of :meth:`state`): "float32" (default), "uint8" or
             "bool"; the planes hold 0 and 1 in each.
+        obstacle_density: the fraction of cells that are obstacles, in [0, 0.3] (default 0): ``round(density ·
+            size²)`` cells per world, drawn at every reset so that the free cells form one 4-connected region (every
+            start reaches every goal). Obstacles block moves like the grid's edge. With a density above 0 every
+            observation gains one last plane, the obstacle map, and so does :meth:`state`.
 
     Subclasses set :attr:`num_planes` and implement :meth:`_obs_entries` (the full observation of some worlds as
     sparse entries), :meth:`_on_place`, :meth:`_write_step_obs` and :meth:`_write_step_obs_one`, writing only the
@@ -578,6 +641,7 @@ class GridWorld(ABC):
         rewards: RewardConfig | None = None,
         shared_reward: bool = True,
         obs_dtype: Any = "float32",
+        obstacle_density: float = 0.0,
     ) -> None:
         self.num_worlds = check_int("num_worlds", num_worlds, minimum=1)
         self.size = check_int("size", size, minimum=2)
@@ -597,9 +661,21 @@ class GridWorld(ABC):
             raise TypeError(f"shared_reward must be a bool, got {shared_reward!r}")
         self.shared_reward = bool(shared_reward)
         self.obs_dtype = check_obs_dtype(obs_dtype)
+        self.obstacle_density = check_obstacle_density(obstacle_density)
         n_cells = self.size**2
         b, k = self.num_worlds, self.num_agents
-        self._uses_joint_table = joint_table_entries(self.size, k) <= self.joint_table_limit
+        self.num_obstacles = round(self.obstacle_density * n_cells)
+        if self.num_obstacles + 2 * k > n_cells:
+            raise ValueError(
+                f"obstacle_density={obstacle_density} leaves {n_cells - self.num_obstacles} free cells, fewer than "
+                f"the {2 * k} distinct start and goal cells of num_agents={k}"
+            )
+        self.obstacle_planes = int(self.obstacle_density > 0)
+        """1 when the observations and the state end with the obstacle map, else 0."""
+        # obstacles differ per world, so a world with them steps by the rules, not by the joint table
+        self._uses_joint_table = (
+            joint_table_entries(self.size, k) <= self.joint_table_limit and not self.obstacle_planes
+        )
         check_memory(f"{type(self).__name__}(num_worlds={b}, size={self.size}, num_agents={k})", self.memory_estimate())
 
         # agent-major (K, B) copies keep the batched step's operations contiguous; without the joint table, pos is
@@ -611,6 +687,10 @@ class GridWorld(ABC):
         self.steps = np.zeros(b, dtype=np.int64)
         self.obs = np.zeros((b, k, self.num_planes, self.size, self.size), dtype=self.obs_dtype)
         self.obs.fill(0)  # commit the pages now: later writes to untouched pages would fault one page at a time
+        self.obstacles = np.zeros((b, n_cells), dtype=bool)
+        """(B, size²) bool, True on the obstacle cells of each world."""
+        self._obstacle_cells = np.zeros((b, self.num_obstacles), dtype=np.int64)
+        self._cell_offset = np.arange(b) * n_cells  # a world's first entry in the flat obstacle map
         self._plane_size = n_cells
         self._world_offset = np.arange(b)[:, None] * (k * self.num_planes * n_cells)
         self._observer_offset = (np.arange(k) * (self.num_planes * n_cells))[:, None]
@@ -631,7 +711,7 @@ class GridWorld(ABC):
         """Bytes this world set needs: its observation buffers, per-world state and the shared tables it uses."""
         b, k, cells = self.num_worlds, self.num_agents, self.size**2
         offsets = (2 * self.size - 1) ** 2
-        per_world = k * self.num_planes * cells * self.obs_dtype.itemsize + 8 * (6 * k + 8 * k * k + 4)
+        per_world = k * self.num_planes * cells * self.obs_dtype.itemsize + 8 * (6 * k + 8 * k * k + 4) + cells
         shared = cells * 8 * (NUM_ACTIONS + 2) + offsets * (_CODES_PER_CELL * 4 + 8)
         if self._uses_joint_table:
             shared += joint_table_entries(self.size, k) * 8 * (4 * k + 2)  # the table and its build's temporaries
@@ -643,6 +723,7 @@ class GridWorld(ABC):
         """Flat views of the state arrays, written through in the hot paths, and the shared tables; rebuilt after
         unpickling."""
         self._obs_flat = self.obs.reshape(-1)
+        self._obstacles_flat = self.obstacles.reshape(-1)
         if self._pos_t is not None:
             self.pos = self._pos_t.T
         self._joint = joint_moves(self.size, self.num_agents) if self._uses_joint_table else None
@@ -650,18 +731,20 @@ class GridWorld(ABC):
         self.move_table = move_table(self.size)
         self._move_flat = self.move_table.reshape(-1)
         self._code_base = padded_cells(self.size) * _CODES_PER_CELL  # the move code of staying, unmoved
+        self._unmoved_codes = unmoved_codes(self.size)
 
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array, and the tables are shared and
-        # large: drop them, rebuild on load
+        # large: drop them, rebuild on load (step_one's lists and memoryviews too: they are rebuilt when next used)
         views = _REBUILT_ON_LOAD if self._pos_t is None else (*_REBUILT_ON_LOAD, "pos")
-        return {key: value for key, value in self.__dict__.items() if key not in views}
+        state = {key: value for key, value in self.__dict__.items() if key not in views}
+        state["_scalar"] = None
+        return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._make_views()
-        if self._scalar is not None:
-            self._scalar.tables = _scalar_tables(self.size, self.rewards)
+        self._after_single_world_steps()  # what the batched step keeps, in case step_one ran last
 
     @property
     @abstractmethod
@@ -717,16 +800,19 @@ class GridWorld(ABC):
         """
         if worlds is None:
             worlds = np.arange(self.num_worlds)
-        cells = distinct_cells(rng, len(worlds), self.size**2, 2 * self.num_agents)
-        self._place(cells[:, : self.num_agents], cells[:, self.num_agents :], worlds)
+        k, m = self.num_agents, self.num_obstacles
+        cells = draw_layouts(rng, len(worlds), self.size, k, m)
+        self._place(cells[:, :k], cells[:, k : 2 * k], worlds, cells[:, 2 * k :])
 
-    def place(self, pos: Any, goal: Any, worlds: np.ndarray | None = None) -> None:
+    def place(self, pos: Any, goal: Any, worlds: np.ndarray | None = None, obstacles: Any = None) -> None:
         """Start ``worlds`` (all when None) from given cells: for scripted scenarios and tests.
 
         Args:
             pos: (W, K) distinct start cells per world (flat ``row * size + col``).
             goal: (W, K) distinct goal cells per world.
             worlds: the W world indices.
+            obstacles: (W, num_obstacles) distinct obstacle cells per world, on no start or goal; None keeps the
+                worlds' obstacles (there must be none on the new cells).
 
         Example:
             >>> from commgrid.tasks import HiddenGoalWorld
@@ -741,12 +827,25 @@ class GridWorld(ABC):
         shape = (len(worlds), self.num_agents)
         if pos.shape != shape:
             raise ValueError(f"pos and goal must be integer cells shaped {shape}, got {pos.shape}")
-        self._place(pos, goal, worlds)
+        if obstacles is None:
+            obstacles = self._obstacle_cells[worlds]
+        obstacles = check_cells("obstacles", obstacles, self.size)
+        if obstacles.shape != (len(worlds), self.num_obstacles):
+            expected = (len(worlds), self.num_obstacles)
+            raise ValueError(f"obstacles must be cells shaped {expected}, got {obstacles.shape}")
+        for name, cells in (("pos", pos), ("goal", goal)):
+            if (cells[:, :, None] == obstacles[:, None, :]).any():
+                raise ValueError(f"{name} cells must not be obstacles, got {cells.tolist()}")
+        self._place(pos, goal, worlds, obstacles)
 
-    def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray) -> None:
+    def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray, obstacles: np.ndarray) -> None:
         # write only what changes: clear the entries the old episode set, then set the new episode's
-        old_index, _ = self._obs_entries(worlds)
-        self._obs_flat[old_index] = 0
+        for old_index in self._all_obs_entries(worlds)[0]:
+            self._obs_flat[old_index] = 0
+        if self.num_obstacles:
+            self.obstacles[worlds] = False
+            self._obstacle_cells[worlds] = obstacles
+            self.obstacles[worlds[:, None], obstacles] = True
         self.pos[worlds] = pos
         self.goal[worlds] = goal
         self._goal_t[:, worlds] = goal.T
@@ -762,8 +861,17 @@ class GridWorld(ABC):
             self._row[worlds] = pos @ row_weights
             self._goal_row[worlds] = goal @ row_weights
         self._on_place(worlds)
+        for index, values in zip(*self._all_obs_entries(worlds)):
+            self._obs_flat[index] = values
+
+    def _all_obs_entries(self, worlds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray | int]]:
+        """The task's :meth:`_obs_entries` and, with obstacles, every observer's last plane (the obstacle map)."""
         index, values = self._obs_entries(worlds)
-        self._obs_flat[index] = values
+        if not self.obstacle_planes:
+            return [index], [values]
+        plane = np.full((self.num_agents, 1), self.num_planes - 1)
+        obstacle_index = self.obs_index(plane, self._obstacle_cells[worlds][:, None, :], worlds)
+        return [index, obstacle_index], [values, 1]
 
     def step(self, actions: np.ndarray) -> StepResult:
         """Move every agent in agent order, then score, terminate and truncate.
@@ -781,7 +889,10 @@ class GridWorld(ABC):
         actions_t = actions.T
         if joint is not None:
             prev_pos = self.pos
-            outcome = joint.outcome.take(actions.dot(joint.action_weights) + self._row, axis=0)
+            joint_action = actions_t[0]
+            for agent_actions in actions_t[1:]:  # base-5 digits, agent 0 first (integer dot products are slow)
+                joint_action = joint_action * NUM_ACTIONS + agent_actions
+            outcome = joint.outcome.take(joint_action + self._row, axis=0)
             k = self.num_agents
             self._row = row = outcome[:, 0]
             self.pos = outcome[:, 1 : 1 + k]
@@ -790,9 +901,13 @@ class GridWorld(ABC):
         else:
             prev_t = self._pos_t
             prev_pos = prev_t.T
-            self._pos_t = pos_t = sequential_moves(self._move_flat, prev_t, actions_t)
+            index_t = prev_t * NUM_ACTIONS + actions_t  # (cell, action), the row of both tables
+            targets = self._move_flat.take(index_t)
+            if self.num_obstacles:  # an obstacle blocks like the grid's edge: the target is the agent's own cell
+                targets = np.where(self._obstacles_flat.take(targets + self._cell_offset), prev_t, targets)
+            self._pos_t = pos_t = resolve_in_turn(targets, prev_t)
             self.pos = pos_t.T
-            codes_t = self._code_base.take(prev_t) + (actions_t + actions_t) + (pos_t != prev_t)
+            codes_t = self._unmoved_codes.take(index_t) + (pos_t != prev_t)
             terminated = (pos_t == self._goal_t).all(axis=0)
         rewards_t = self._reward_table.take(codes_t + self._goal_offset_t)
         self.steps = steps = self.steps + self._one
@@ -820,23 +935,23 @@ class GridWorld(ABC):
             world = self._scalar = self._single_world()
         pos = world.pos
         prev = pos.copy()
-        moves = world.tables.moves
+        moves, obstacles = world.tables.moves, world.obstacles
         for i, action in enumerate(actions):
             here = pos[i]
             target = moves[here * NUM_ACTIONS + action]
-            if target != here and target not in pos:
+            if target != here and target not in pos and target not in obstacles:
                 pos[i] = target
         table, base = world.tables.rewards, world.tables.code_base
         agent_rewards = [table[base[p] + a + a + (p != q) + offset]
                          for p, q, a, offset in zip(prev, pos, actions, world.offsets)]
         world.steps = steps = world.steps + 1
-        self.steps[0] = steps
+        world.steps_view[0] = steps
         terminated = pos == world.goal
         truncated = steps >= self.max_cycles and not terminated
-        world_pos = self.pos
+        pos_view = world.pos_view
         for i, (p, q) in enumerate(zip(prev, pos)):
             if p != q:
-                world_pos[0, i] = q
+                pos_view[i] = q
         self._write_step_obs_one(prev, pos, world)
         return agent_rewards, team_reward(agent_rewards), terminated, truncated
 
@@ -845,7 +960,18 @@ class GridWorld(ABC):
             raise ValueError(f"step_one steps a world set of one world, this one has {self.num_worlds}")
         world = _SingleWorld()
         world.tables = _scalar_tables(self.size, self.rewards)
+        # memoryviews of the arrays: item writes through them cost a fraction of numpy's scalar assignment
+        if self._pos_t is None:
+            self.pos = np.ascontiguousarray(self.pos)  # the joint table's step leaves a strided view
+            world.pos_view = memoryview(self.pos.reshape(-1))
+        else:
+            world.pos_view = memoryview(self._pos_t.reshape(-1))
+        self.steps = np.ascontiguousarray(self.steps)
+        world.steps_view = memoryview(self.steps)
+        world.obs_view = memoryview(self._obs_flat)
+        world.one, world.zero = self.obs_dtype.type(1).item(), self.obs_dtype.type(0).item()
         world.pos = self.pos[0].tolist()
+        world.obstacles = frozenset(self._obstacle_cells[0].tolist())
         world.goal = self.goal[0].tolist()
         world.offsets = self._goal_offset_t[:, 0].tolist()
         world.steps = int(self.steps[0])
@@ -859,23 +985,29 @@ class GridWorld(ABC):
             self._row = self.pos @ (self._joint.cell_weights * self._joint.num_joint_actions)
 
     def state(self, worlds: np.ndarray | None = None) -> np.ndarray:
-        """Return the global state: for every agent in order its position plane then its goal plane.
+        """Return the global state: for every agent in order its position plane then its goal plane (then the
+        obstacle map, with obstacles).
 
         Args:
             worlds: indices of the worlds (all when None).
 
         Returns:
-            (W, 2K, size, size) of the observation dtype.
+            (W, 2K (+1), size, size) of the observation dtype.
         """
         pos = self.pos if worlds is None else self.pos[worlds]
         goal = self.goal if worlds is None else self.goal[worlds]
         w, k = pos.shape
         cells = self._plane_size
-        state = np.zeros((w, 2 * k, self.size, self.size), dtype=self.obs_dtype)
+        planes = 2 * k + self.obstacle_planes
+        state = np.zeros((w, planes, self.size, self.size), dtype=self.obs_dtype)
         flat = state.reshape(-1)
-        base = np.arange(w)[:, None] * (2 * k * cells) + np.arange(0, 2 * k * cells, 2 * cells)
+        world_base = np.arange(w)[:, None] * (planes * cells)
+        base = world_base + np.arange(0, 2 * k * cells, 2 * cells)
         flat[base + pos] = 1
         flat[base + cells + goal] = 1
+        if self.num_obstacles:
+            obstacles = self._obstacle_cells if worlds is None else self._obstacle_cells[worlds]
+            flat[world_base + 2 * k * cells + obstacles] = 1
         return state
 
     def observations(self, worlds: np.ndarray) -> np.ndarray:
@@ -885,11 +1017,11 @@ class GridWorld(ABC):
         Args:
             worlds: the W world indices.
         """
-        index, values = self._obs_entries(worlds)
         out = np.zeros((len(worlds), *self.obs.shape[1:]), dtype=self.obs_dtype)
         world_size = out[0].size if len(worlds) else 0
-        local = index - self._world_offset[worlds][..., None] + (np.arange(len(worlds)) * world_size)[:, None, None]
-        out.reshape(-1)[local] = values
+        shift = (np.arange(len(worlds)) * world_size)[:, None, None] - self._world_offset[worlds][..., None]
+        for index, values in zip(*self._all_obs_entries(worlds)):
+            out.reshape(-1)[index + shift] = values
         return out
 
     def positions(self) -> np.ndarray:
@@ -932,6 +1064,105 @@ def distinct_cells(rng: np.random.Generator, num_worlds: int, cells: int, count:
         if redraw.size:
             draws[redraw] = rng.integers(0, cells, (redraw.size, count))
     return draws
+
+
+def draw_layouts(
+    rng: np.random.Generator, num_worlds: int, size: int, num_agents: int, num_obstacles: int
+) -> np.ndarray:
+    """Draw every world's layout as the tasks' resets do: K starts, K goals and the obstacles, all distinct cells;
+    with obstacles, layouts that are not :func:`well_formed` are redrawn.
+
+    Returns:
+        (W, 2K + num_obstacles) int64: the starts, then the goals, then the obstacle cells.
+
+    Raises:
+        RuntimeError: if no connected layout turned up in 1000 draws (a density far above the allowed range).
+
+    Example:
+        >>> draw_layouts(np.random.default_rng(0), 3, 5, 2, 4).shape
+        (3, 8)
+    """
+    count = 2 * num_agents + num_obstacles
+    cells = distinct_cells(rng, num_worlds, size * size, count)
+    if num_obstacles:
+        for _ in range(1000):
+            goals, obstacles = cells[:, num_agents : 2 * num_agents], cells[:, 2 * num_agents :]
+            redraw = np.flatnonzero(~well_formed(size, obstacles, goals))
+            if not redraw.size:
+                break
+            cells[redraw] = distinct_cells(rng, redraw.size, size * size, count)
+        else:
+            raise RuntimeError(f"no connected layout of {num_obstacles} obstacles found in 1000 draws")
+    return cells
+
+
+def well_formed(size: int, obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Whether every agent can reach its goal even with every other agent parked on its own, per world ((W,) bool).
+
+    The free cells that are no goal form one 4-connected region, and every goal borders it: then each start (never a
+    goal) reaches each goal without crossing an obstacle or another goal, and no parked agent walls anyone off (the
+    "well-formed" instances of multi-agent path finding).
+
+    Args:
+        size: the side of the grid.
+        obstacles: (W, M) obstacle cells.
+        goals: (W, K) goal cells.
+
+    Example:
+        >>> well_formed(3, np.array([[1, 4], [2, 6]]), np.array([[3, 8], [0, 8]])).tolist()  # goal 3 cuts off cell 0
+        [False, True]
+    """
+    blocked = np.concatenate([obstacles, goals], axis=1)
+    connected = free_cells_connected(size, blocked)
+    open_cells = ~obstacle_map(size, blocked)
+    rows, cols = np.divmod(goals, size)
+    borders = np.zeros(goals.shape, dtype=bool)
+    world = np.arange(len(goals))[:, None]
+    for d_row, d_col in MOVES[1:]:
+        r, c = rows + d_row, cols + d_col
+        inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
+        borders |= inside & open_cells[world, np.where(inside, r * size + c, 0)]
+    return connected & borders.all(axis=1)
+
+
+def obstacle_map(size: int, cells: np.ndarray) -> np.ndarray:
+    """The (W, size²) bool maps of obstacle ``cells`` (W, M).
+
+    Example:
+        >>> obstacle_map(2, np.array([[3]])).tolist()
+        [[False, False, False, True]]
+    """
+    maps = np.zeros((len(cells), size * size), dtype=bool)
+    maps[np.arange(len(cells))[:, None], cells] = True
+    return maps
+
+
+def free_cells_connected(size: int, obstacles: np.ndarray) -> np.ndarray:
+    """Whether the cells that are not ``obstacles`` (W, M) form one 4-connected region, per world ((W,) bool).
+
+    A flood fill from one free cell, vectorised over worlds (at most size² rounds of four shifts).
+
+    Example:
+        >>> free_cells_connected(3, np.array([[1, 4, 7], [0, 1, 2]])).tolist()  # a wall down the middle, the top row
+        [False, True]
+    """
+    w, cells = len(obstacles), size * size
+    free = np.ones((w, cells), dtype=bool)
+    free[np.arange(w)[:, None], obstacles] = False
+    reached = np.zeros_like(free)
+    reached[np.arange(w), free.argmax(axis=1)] = True
+    free, reached = free.reshape(w, size, size), reached.reshape(w, size, size)
+    for _ in range(cells):
+        grown = reached.copy()
+        grown[:, 1:] |= reached[:, :-1]
+        grown[:, :-1] |= reached[:, 1:]
+        grown[:, :, 1:] |= reached[:, :, :-1]
+        grown[:, :, :-1] |= reached[:, :, 1:]
+        grown &= free
+        if np.array_equal(grown, reached):
+            break
+        reached = grown
+    return (reached == free).all(axis=(1, 2))
 
 
 def make_world(world_class: type[GridWorld], num_worlds: int, **kwargs: Any) -> GridWorld:

@@ -13,6 +13,7 @@ import numpy as np
 import pettingzoo
 import pytest
 import torch as th
+from conftest import assert_frequency, binomial_tolerance
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
@@ -22,6 +23,7 @@ from stable_baselines3.common.utils import safe_mean
 
 import commgrid
 from baselines.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from baselines.experiment import training_statistics
 from baselines.rcl import (
     RCL,
     GridCommExtractor,
@@ -120,7 +122,7 @@ def test_trains_on_every_comm_id_and_logs_the_metrics(env_id, algo, recurrent):
         low, high = symbol_error_bounds(*NOISE[name])
         per_rollout = env.symbols_delivered // (2048 // (model.model.n_steps * 4))
         for fraction, n in ((fraction_logged, per_rollout), (fraction_total, env.symbols_delivered)):
-            slack = 5 * np.sqrt(0.25 / n)
+            slack = binomial_tolerance(0.5, n)  # the widest tolerance, whatever the rate
             assert low - slack <= fraction <= high + slack
 
 
@@ -179,7 +181,7 @@ def test_save_load_round_trip(tmp_path, recurrent):
     env_id = "commgrid/CoordinatedSearchNoisyComm-v0"
     model = tiny_rcl(env_id, recurrent=recurrent)
     model.learn(256)
-    path = tmp_path / "rcl.pt"
+    path = tmp_path / "new" / "rcl.pt"
     assert model.save(path) == path
     loaded = RCL.load(path)
     assert loaded.config == model.config
@@ -273,7 +275,7 @@ def test_no_comm_ignores_messages_and_sends_none():
     assert "train/message_bit_entropy" not in last
     n = model.env.symbols_delivered
     expected = 1 - 0.9**4  # zeros flip to one w.p. 0.1
-    assert abs(model.env.symbols_corrupted / n - expected) < 5 * np.sqrt(expected * (1 - expected) / n)
+    assert_frequency(model.env.symbols_corrupted, n, expected)
     obs = comm_obs("commgrid/HiddenGoalNoisyComm-v0")
     silent = {**obs, "messages": np.zeros_like(obs["messages"])}
     loud = {**obs, "messages": np.ones_like(obs["messages"])}
@@ -327,7 +329,8 @@ def test_grouped_distribution_samples_its_probabilities():
     expected = [probs[0, :5].numpy(), probs[0, 5:7].numpy(), probs[0, 7:].numpy()]
     for column, p in enumerate(expected):
         frequency = np.bincount(samples[:, column], minlength=len(p)) / n
-        np.testing.assert_array_less(np.abs(frequency - p), 5 * np.sqrt(p * (1 - p) / n))
+        for count, probability in zip(frequency * n, p, strict=True):
+            assert_frequency(count, n, probability)
 
 
 @pytest.mark.parametrize(
@@ -381,8 +384,6 @@ def test_policy_classes_build_from_spaces():
 
 
 def test_counts_finished_episodes():
-    from baselines.experiment import training_statistics
-
     model = RCL("commgrid/HiddenGoalComm-v0", algo="a2c", n_envs=4, seed=0, env_kwargs={"size": 3, "max_cycles": 5},
                 n_steps=5)
     model.learn(100)
@@ -504,10 +505,41 @@ def test_learn_trains_exactly_the_budget_with_a_short_last_rollout(algo, recurre
 
 def test_a_budget_below_a_step_of_every_world_is_carried_to_the_next_call():
     model = tiny_rcl(n_envs=4)
-    assert model.learn(7).num_timesteps == 4  # 3 env-steps owed
+    assert model.learn(3).num_timesteps == 0  # nothing trained yet, but the statistics exist
+    assert training_statistics(model)["episodes"] == 0 and list(model.model.ep_info_buffer) == []
+    assert model.learn(4).num_timesteps == 4  # 3 env-steps owed
     assert model.learn(1).num_timesteps == 8
     assert model.learn(2).num_timesteps == 8  # 2 owed, not yet a step of the 4 worlds
     assert model.learn(2).num_timesteps == 12
+
+
+class EpisodesPerRollout(BaseCallback):
+    def __init__(self, env):
+        super().__init__()
+        self.env, self.episodes = env, []
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.episodes.append(self.env.episodes_finished)
+
+
+def test_an_episode_budget_stops_at_the_first_update_that_reaches_it():
+    model = tiny_rcl(n_envs=4)  # episodes of at most 16 steps, rollouts of 32
+    model.learn(4 * 40)
+    before = model.num_episodes
+    seen = EpisodesPerRollout(model.env)
+    model.learn(total_episodes=25, callback=seen)
+    assert model.num_episodes >= before + 25 > seen.episodes[-2]
+    assert model.num_episodes == seen.episodes[-1]
+    steps = model.num_timesteps
+    model.learn(4 * 3, total_episodes=10**6)  # whichever comes first: the steps
+    assert model.num_timesteps == steps + 12
+    with pytest.raises(ValueError, match="needs a budget"):
+        model.learn()
+    with pytest.raises(ValueError, match="total_episodes"):
+        model.learn(total_episodes=0)
 
 
 @pytest.mark.slow
@@ -630,6 +662,8 @@ def test_the_checkpoint_holds_weights_optimiser_counters_and_generators(saved_rc
     loaded = RCL.load(path)
     assert loaded.num_timesteps == model.num_timesteps == 64
     assert loaded.num_episodes == model.num_episodes and loaded.model._n_updates == model.model._n_updates
+    assert list(loaded.model.ep_info_buffer) == list(model.model.ep_info_buffer) != []
+    assert list(loaded.model.ep_success_buffer) == list(model.model.ep_success_buffer)
     saved_state, restored_state = model.policy.optimizer.state_dict(), loaded.policy.optimizer.state_dict()
     assert saved_state["param_groups"] == restored_state["param_groups"]
     for index, moments in saved_state["state"].items():
@@ -804,3 +838,96 @@ def test_the_parallel_policy_refuses_what_does_not_fit():
     with pytest.raises(TypeError, match="seed"):
         policy.reset(seed=1.5)
     assert set(policy.act({"agent_1": obs})) == {"agent_1"}  # an absent agent reads zeros, gets no action
+
+
+# -- a saved and loaded RCL trains on as if it had never stopped ---------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("env_id", "algo", "recurrent"),
+    [
+        ("commgrid/HiddenGoalNoisyComm-v0", "ppo", False),
+        ("commgrid/CoordinatedSearchNoisyComm-v0", "a2c", False),
+        ("commgrid/CoordinatedSearchComm-v0", "ppo", True),
+    ],
+)
+def test_a_resumed_run_equals_the_uninterrupted_one_bit_for_bit(tmp_path, env_id, algo, recurrent):
+    def run(interrupt):
+        model = tiny_rcl(env_id, algo, recurrent, n_envs=3, **({"batch_size": 48} if algo == "ppo" else {}))
+        model.learn(3 * 45 + 2)  # 45 steps of the 3 worlds: mid-episode, a short last rollout, 2 steps carried
+        if interrupt:
+            model.save(tmp_path / "run.pt")
+            model = RCL.load(tmp_path / "run.pt")
+        model.learn(3 * 50 + 1)
+        episodes = [(info["r"], info["l"]) for info in model.model.ep_info_buffer]
+        return parameters(model), episodes, model.num_timesteps, model.num_episodes, model.env.symbols_corrupted
+
+    straight, straight_episodes, *straight_counts = run(False)
+    resumed, resumed_episodes, *resumed_counts = run(True)
+    assert all(th.equal(straight[name], resumed[name]) for name in straight)
+    assert straight_episodes == resumed_episodes and straight_counts == resumed_counts
+    assert straight_counts[0] == 3 * 96  # (137 + 151) env-steps, a multiple of the 3 worlds
+
+
+def test_a_fresh_env_when_asked_or_given(saved_rcl):
+    _, path = saved_rcl
+    checkpoint = load_checkpoint(path, "RCL")
+    assert checkpoint.meta["run"] is not None
+    resumed = RCL.load(path)
+    fresh = RCL.load(path, resume=False)
+    assert resumed.model._last_obs is not None and fresh.model._last_obs is None
+    given = RCL.load(path, env=commgrid.make_vector("commgrid/HiddenGoalNoisyComm-v0", 2, **ENV_KWARGS))
+    assert given.model._last_obs is None
+
+
+def test_other_env_options_train_or_are_refused_by_name():
+    model = RCL("commgrid/HiddenGoalComm-v0", n_envs=2, env_kwargs={"size": 3, "message_space": "multidiscrete"},
+                policy_kwargs=TINY, n_steps=4, batch_size=16)
+    assert model.learn(8).num_timesteps == 8
+    with pytest.raises(ValueError, match="observation_layout='hwc'"):
+        RCL("commgrid/HiddenGoalComm-v0", n_envs=2, env_kwargs={"size": 3, "observation_layout": "hwc"})
+
+
+class StopAfter:
+    """A trainer-style callback: called once per update, False on the ``updates``-th call."""
+
+    def __init__(self, updates):
+        self.updates, self.calls, self.model = updates, 0, None
+
+    def init_callback(self, model):
+        self.model = model
+
+    def on_step(self):
+        self.calls += 1
+        return self.calls < self.updates
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("recurrent", [False, True])
+def test_a_run_killed_after_a_periodic_checkpoint_resumes_exactly(tmp_path, recurrent):
+    from baselines.callbacks import PeriodicCheckpoint
+
+    budget = 3 * 100 + 2  # 100 steps of the 3 worlds (rollouts of 32, 32, 32, 4), 2 env-steps carried
+    env_id = "commgrid/CoordinatedSearchNoisyComm-v0"
+    straight = tiny_rcl(env_id, recurrent=recurrent, n_envs=3, batch_size=48).learn(budget)
+    saver, stopper = PeriodicCheckpoint(tmp_path / "run.pt", every_seconds=0), StopAfter(2)
+    killed = tiny_rcl(env_id, recurrent=recurrent, n_envs=3, batch_size=48)
+    killed.learn(budget, callback=[saver, stopper])
+    assert saver.saves == 2 and stopper.model is killed and killed.num_timesteps == 3 * 64
+    resumed = RCL.load(tmp_path / "run.pt")
+    assert resumed.num_timesteps == 3 * 64
+    resumed.learn(budget - resumed.num_timesteps)
+    expected, actual = parameters(straight), parameters(resumed)
+    assert all(th.equal(expected[name], actual[name]) for name in expected)
+    assert resumed.num_timesteps == straight.num_timesteps == 3 * 100
+    assert [(i["r"], i["l"]) for i in resumed.model.ep_info_buffer] == [
+        (i["r"], i["l"]) for i in straight.model.ep_info_buffer
+    ]
+    assert resumed.learn(1).num_timesteps == straight.learn(1).num_timesteps == 3 * 101  # the same carry
+
+
+def test_a_callback_of_another_kind_is_refused():
+    model = tiny_rcl(n_envs=1, batch_size=64)
+    with pytest.raises(TypeError, match="callback must be"):
+        model.learn(4, callback=42)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections import deque
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +13,7 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from sb3_contrib.common.recurrent.type_aliases import RNNStates
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -32,6 +34,7 @@ from baselines.rcl.serialization import (
     space_to_json,
 )
 from baselines.sb3_vecenv import CommVecEnv
+from baselines.snapshot import capture_state, restore_state
 from baselines.threads import torch_threads
 from wrappers._checks import check_choice, check_real, check_seed, positive_int
 from wrappers.vector import VectorCommChannel
@@ -44,6 +47,7 @@ CHECKPOINT_KIND = "RCL"
 _FORMAT = 1
 _ZIP_MAGIC = b"PK\x03\x04"
 _ENTROPY_WEIGHTS = ("move_entropy_weight", "message_entropy_weight")
+_UNBOUNDED_STEPS = 2**40  # steps of the batch for an episode budget alone: never reached
 
 
 def _algo_class(algo: Any, recurrent: bool) -> type:
@@ -88,7 +92,8 @@ class RCL:
     the largest multiple of N below ``t`` plus what earlier calls left over (every world steps together), so a sequence
     of calls trains the largest multiple of N not above their sum. Rollouts are ``n_steps`` long except a call's last,
     which collects only the steps its budget leaves (see :mod:`baselines.rcl.learners`); a budget below one rollout
-    thus trains one short rollout instead of a whole one. SB3's own counter (``model.num_timesteps``,
+    thus trains one short rollout instead of a whole one (so ``learn(a); learn(b)`` is not ``learn(a + b)`` unless
+    ``a`` is a multiple of the rollout ``n_steps·N``). SB3's own counter (``model.num_timesteps``,
     ``time/total_timesteps`` in its logs) counts slots, K per env-step; :attr:`num_timesteps` counts env-steps.
 
     Entropy bonus: ``ent_coef`` weighs the move's entropy and ``message_ent_coef`` the message bits' (default 0, as
@@ -98,18 +103,20 @@ class RCL:
     all-zero messages and every received message given to the policy is replaced by zeros, so nothing passes between
     agents even over a noisy channel; ``predict`` returns all-False messages.
 
-    Randomness: RCL never touches the global python, numpy or torch generators. SB3 draws from them (weight
-    initialisation, action sampling, minibatch shuffling), so RCL swaps in its own copies of their states for every
-    SB3 call and puts the caller's back after (:class:`~baselines.rcl.randomness.PrivateRandomness`); the sampled
-    :meth:`predict` draws from its own ``torch.Generator``. ``seed`` derives all of them and seeds the env's first
-    reset; the same seed gives the same parameters and actions, whatever the caller does with the global generators.
-    (CPU generators: on a CUDA device, torch's CUDA generators are not isolated.)
+    Randomness: RCL leaves the global python, numpy and torch generators as they were. SB3 draws from numpy's and
+    torch's (weight initialisation, action sampling, minibatch shuffling), so RCL swaps in its own copies of their
+    states around SB3's construction and training and puts the caller's back after
+    (:class:`~baselines.rcl.randomness.PrivateRandomness`; callbacks run inside, on RCL's copies); SB3 never gets the
+    seed, so it never reseeds them or python's. The sampled :meth:`predict` draws from RCL's own ``torch.Generator``.
+    ``seed`` derives all of them and seeds the env's first reset; the same seed gives the same parameters and actions,
+    whatever the caller does with the global generators. (CPU generators: on a CUDA device, torch's CUDA generators
+    are not isolated.)
 
     Threads: torch runs with ``num_threads`` threads inside ``learn`` and ``predict`` (the previous count is restored
     after); small networks on 2 cores run fastest single-threaded. ``None`` leaves torch's setting alone.
 
     Args:
-        env: a comm id of :data:`commgrid.COMM_ENV_IDS` (built with ``commgrid.make_vector(env, n_envs,
+        env: a comm id of :data:`commgrid.ALL_COMM_IDS` (built with ``commgrid.make_vector(env, n_envs,
             **env_kwargs)``) or a :class:`wrappers.VectorCommChannel`.
         algo: ``"ppo"`` or ``"a2c"``.
         recurrent: use sb3-contrib's ``RecurrentPPO`` with an LSTM policy (for the search task; PPO only).
@@ -171,6 +178,9 @@ class RCL:
         **algo_kwargs: Any,
     ) -> None:
         _algo_class(algo, recurrent)
+        clash = sorted(set(_ENTROPY_WEIGHTS) & set(policy_kwargs or {}))
+        if clash:
+            raise ValueError(f"policy_kwargs may not set {clash}: RCL sets them from ent_coef and message_ent_coef")
         self.config = {
             "algo": algo,
             "recurrent": bool(recurrent),
@@ -186,10 +196,6 @@ class RCL:
         }
         self.env: CommVecEnv | None = _build_env(env, self.config)
         self.config.update(num_agents=self.env.num_agents, message_bits=self.env.message_bits)
-        for name in ("ent_coef", *_ENTROPY_WEIGHTS):
-            source = algo_kwargs if name == "ent_coef" else policy_kwargs or {}
-            if name in source:
-                raise ValueError(f"{name} is set by RCL's ent_coef and message_ent_coef arguments, got {name}=...")
         algo_settings = {**_default_algo_kwargs(algo), **algo_kwargs}
         if algo == "ppo" and "batch_size" not in algo_settings:
             rollout = algo_settings["n_steps"] * self.env.num_envs
@@ -221,6 +227,8 @@ class RCL:
                 ent_coef=1.0,  # the policy weighs the move's and the bits' entropies itself
                 **algo_settings,
             )
+        window = self.model._stats_window_size  # SB3 makes its episode buffers at the first learn: make them now
+        self.model.ep_info_buffer, self.model.ep_success_buffer = deque(maxlen=window), deque(maxlen=window)
         if seed is not None and isinstance(vec_env, CommVecEnv):
             vec_env.seed(seed)
 
@@ -269,52 +277,93 @@ class RCL:
         self.model.set_logger(logger)
 
     def learn(
-        self, total_timesteps: int, callback: Any = None, progress_bar: bool = False, log_interval: int = 1
+        self,
+        total_timesteps: int | None = None,
+        callback: Any = None,
+        progress_bar: bool = False,
+        log_interval: int = 1,
+        total_episodes: int | None = None,
     ) -> RCL:
-        """Train for ``total_timesteps`` more env-steps (world-steps), exactly (see the class's "Budgets").
+        """Train for ``total_timesteps`` more env-steps (world-steps), exactly, and/or ``total_episodes`` more episodes.
+
+        With ``total_timesteps``, the budget is trained exactly (see the class's "Budgets"). With ``total_episodes``,
+        training stops at the first update (rollout boundary) by which that many more episodes have finished (so it
+        overshoots by the episodes of one rollout at most); :attr:`num_episodes` is the exact count. With both, it
+        stops at whichever comes first.
 
         Args:
-            total_timesteps: env-steps to add (≥ 1).
-            callback: an SB3 callback, a list of them, or a callable ``(locals, globals) -> bool``; runs beside
-                RCL's :class:`~baselines.rcl.callbacks.RCLMetricsCallback`.
-            progress_bar: show SB3's progress bar.
+            total_timesteps: env-steps to add (≥ 1), or None.
+            callback: an SB3 callback, a callable ``(locals, globals) -> bool`` (SB3's convention), an object with
+                ``on_step()`` that is called once per update with the RCL (as the trainers' callbacks, e.g.
+                :class:`baselines.callbacks.PeriodicCheckpoint`: it gets ``init_callback(rcl)`` first; False stops
+                training at that update; a checkpoint saved there resumes exactly), or a list of these; they run
+                beside RCL's :class:`~baselines.rcl.callbacks.RCLMetricsCallback`.
+            progress_bar: show SB3's progress bar (of env-steps: unbounded with an episode budget alone).
             log_interval: write the logs every this many rollouts (SB3's A2C default of 100 suits its 5-step
                 rollouts, not RCL's).
+            total_episodes: finished episodes (of whole worlds) to add (≥ 1), or None.
 
         Returns:
             self.
 
         Raises:
-            TypeError / ValueError: for a budget or interval that is not a positive int.
+            TypeError / ValueError: for a budget or interval that is not a positive int, or no budget at all.
             ValueError: for a model loaded without an env.
 
         Example:
             >>> model = RCL("commgrid/HiddenGoalComm-v0", n_envs=2, env_kwargs={"size": 5}, n_steps=4, batch_size=8)
             >>> model.learn(7).num_timesteps, model.learn(1).num_timesteps  # 3 steps of 2 worlds, then the 4th
             (6, 8)
+            >>> model.learn(total_episodes=3).num_episodes >= 3
+            True
         """
-        total_timesteps = positive_int("total_timesteps", total_timesteps)
+        if total_timesteps is None and total_episodes is None:
+            raise ValueError("learn needs a budget: total_timesteps, total_episodes or both, got neither")
+        if total_timesteps is not None:
+            total_timesteps = positive_int("total_timesteps", total_timesteps)
+        if total_episodes is not None:
+            total_episodes = positive_int("total_episodes", total_episodes)
         log_interval = positive_int("log_interval", log_interval)
         if self.env is None:
             raise ValueError("this RCL has no env (loaded without one); load it again with env=...")
-        owed = self._carried_env_steps + total_timesteps
-        batch_steps, self._carried_env_steps = divmod(owed, self.env.num_worlds)
+        if total_timesteps is None:
+            batch_steps, carried = _UNBOUNDED_STEPS, self._carried_env_steps
+        else:
+            batch_steps, carried = divmod(self._carried_env_steps + total_timesteps, self.env.num_worlds)
         if batch_steps == 0:
+            self._carried_env_steps = carried
             return self
         callbacks: list[BaseCallback] = [RCLMetricsCallback(self.env)]
-        extra = callback if isinstance(callback, list) else [] if callback is None else [callback]
-        for item in extra:
-            callbacks.append(item if isinstance(item, BaseCallback) else ConvertCallback(item))
+        per_update = []
+        for item in callback if isinstance(callback, list | tuple) else [] if callback is None else [callback]:
+            if isinstance(item, BaseCallback):
+                callbacks.append(item)
+            elif hasattr(item, "on_step"):
+                per_update.append(item)
+            elif callable(item):
+                callbacks.append(ConvertCallback(item))
+            else:
+                raise TypeError(
+                    f"callback must be an SB3 callback, an object with on_step() or a callable, got {item!r}"
+                )
         name = f"RCL_{self.config['algo']}{'_lstm' if self.config['recurrent'] else ''}"
-        with self._randomness.active(), torch_threads(self.config["num_threads"]):
-            self.model.learn(
-                batch_steps * self.env.num_envs,
-                callback=CallbackList(callbacks),
-                progress_bar=progress_bar,
-                log_interval=log_interval,
-                reset_num_timesteps=False,
-                tb_log_name=name,
-            )
+        target = None if total_episodes is None else self.env.episodes_finished + total_episodes
+        hooks = _UpdateHooks(self, per_update, target)
+        self.model.stop_before_rollout = hooks.before_rollout
+        try:
+            with self._randomness.active(), torch_threads(self.config["num_threads"]):
+                self.model.learn(
+                    batch_steps * self.env.num_envs,
+                    callback=CallbackList(callbacks),
+                    progress_bar=progress_bar,
+                    log_interval=log_interval,
+                    reset_num_timesteps=False,
+                    tb_log_name=name,
+                )
+            hooks.after_last_update()
+        finally:
+            self.model.stop_before_rollout = None
+        self._carried_env_steps = carried
         return self
 
     def predict(
@@ -368,7 +417,8 @@ class RCL:
                 raise ValueError(f"episode_start must have shape ({worlds},), got {episode_start.shape}")
             episode_start = np.repeat(episode_start, k)
         distribution = self.policy.action_dist
-        with self._randomness.active(), torch_threads(self.config["num_threads"]):
+        # SB3's predict draws nothing but the sampled actions, which come from ``generator``: no swap needed
+        with torch_threads(self.config["num_threads"]):
             distribution.generator = generator
             try:
                 actions, state = self.model.predict(slot_obs, state, episode_start, deterministic)
@@ -433,8 +483,10 @@ class RCL:
         """Save weights, optimiser, settings, counters and generator states as a commgrid checkpoint.
 
         The file (:func:`baselines.checkpoint.save_checkpoint`, written atomically) holds JSON data and tensors only,
-        sealed by a checksum; it is written to ``path`` exactly (no suffix is added). Env state is not saved: a loaded
-        model's training starts new episodes.
+        sealed by a checksum; it is written to ``path`` exactly (no suffix is added; missing folders are made). Once
+        the model has trained, the file also holds the run: the env's live state (worlds, generators, channel, through
+        :mod:`baselines.snapshot`) and what SB3 carries between rollouts (the last observations, episode starts and
+        LSTM states), so a loaded model trains on as if it had never stopped.
 
         Args:
             path: the file.
@@ -452,6 +504,7 @@ class RCL:
             True
         """
         config = {**self.config, "env_kwargs": env_kwargs_to_json(self.config["env_kwargs"])}
+        randomness, torch_random = self._randomness.to_json()  # as they are now, also when saved during learn
         meta = {
             "format": _FORMAT,
             "config": encode_classes(config, "config"),
@@ -466,20 +519,73 @@ class RCL:
                 "n_updates": int(self.model._n_updates),
                 "episodes": int(self.num_episodes),
                 "carried_env_steps": int(self._carried_env_steps),
+                "recent_episodes": [
+                    {key: float(value) for key, value in info.items() if key in ("r", "l", "t")}
+                    for info in self.model.ep_info_buffer or ()
+                ],
+                "recent_successes": [bool(success) for success in self.model.ep_success_buffer or ()],
             },
-            "randomness": self._randomness.to_json(),
+            "randomness": randomness,
+            "run": None,
         }
         tensors = {
             "policy": self.policy.state_dict(),
             "optimizer": self.policy.optimizer.state_dict(),
-            "torch_random": self._randomness.torch_state,
+            "torch_random": torch_random,
             "predict_generator": self._predict_generator.get_state(),
         }
+        if self.env is not None and self.model._last_obs is not None:
+            meta["run"], tensors["run"] = self._capture_run()
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
         return save_checkpoint(path, CHECKPOINT_KIND, meta, tensors)
 
+    def _capture_run(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The env's live state and SB3's carry-over between rollouts, as JSON data and tensors."""
+        env_tree, env_arrays = capture_state(self.env)
+        carry: dict[str, Any] = {
+            "env": env_arrays,
+            "last_obs": {key: th.from_numpy(np.array(value)) for key, value in self.model._last_obs.items()},
+            "episode_starts": th.from_numpy(np.array(self.model._last_episode_starts, dtype=bool)),
+        }
+        lstm = getattr(self.model, "_last_lstm_states", None)
+        if lstm is not None:
+            carry["lstm"] = {"pi": list(lstm.pi), "vf": list(lstm.vf)}
+        return {"env": env_tree}, carry
+
+    def _restore_run(self, run: dict[str, Any], carry: dict[str, Any]) -> None:
+        """Put the env and SB3's carry-over back as :meth:`save` found them."""
+        restore_state(self.env, run["env"], carry["env"])
+        last_obs = {key: value.numpy().copy() for key, value in carry["last_obs"].items()}
+        if set(last_obs) != set(self.env.observation_space.spaces) or any(
+            last_obs[key].shape != (self.env.num_envs, *space.shape)
+            for key, space in self.env.observation_space.spaces.items()
+        ):
+            raise ValueError(
+                f"the saved run's observations {_shapes(last_obs)} do not fit the env's {self.env.num_envs} slots of "
+                f"{self.env.observation_space}"
+            )
+        self.model._last_obs = last_obs
+        self.model._last_episode_starts = carry["episode_starts"].numpy().copy()
+        if "lstm" in carry:
+            self.model._last_lstm_states = RNNStates(
+                tuple(state.clone() for state in carry["lstm"]["pi"]),
+                tuple(state.clone() for state in carry["lstm"]["vf"]),
+            )
+
     @classmethod
-    def load(cls, path: str | os.PathLike, env: str | VectorCommChannel | None = None, device: str = "cpu") -> RCL:
+    def load(
+        cls,
+        path: str | os.PathLike,
+        env: str | VectorCommChannel | None = None,
+        device: str = "cpu",
+        resume: bool | None = None,
+    ) -> RCL:
         """Load a model saved by :meth:`save`; nothing in the file is unpickled or run.
+
+        Weights, optimiser, counters, generators and the last 100 training episodes' statistics are always restored.
+        The run (the env's live state and SB3's carry-over) is restored when ``resume`` is True, or by default when
+        the env is rebuilt from the file (``env`` is None); then ``learn`` continues bit for bit as if the model had
+        never been saved. Otherwise training starts new episodes (seeded from the saved seed and the steps trained).
 
         Args:
             path: the saved file.
@@ -487,9 +593,10 @@ class RCL:
                 with its saved arguments, or, for a model trained on a VectorCommChannel, loads it without an env
                 (``predict`` works, ``learn`` needs an env).
             device: torch device.
+            resume: restore the run (True), start the env afresh (False), or decide as above (None).
 
         Returns:
-            The RCL, with its weights, optimiser, counters and generators as saved.
+            The RCL.
 
         Raises:
             CheckpointError: (a ValueError) naming the file, for a file that is not a whole RCL checkpoint: damaged,
@@ -510,6 +617,7 @@ class RCL:
         checkpoint = load_checkpoint(source, kind=CHECKPOINT_KIND)
         with _file_errors(source):
             saved = _SavedModel.read(checkpoint.meta)
+        resume = env is None if resume is None else bool(resume)
         self = cls.__new__(cls)
         self.config = saved.config_for(env)
         env = saved.config["env_id"] if env is None else env
@@ -523,6 +631,10 @@ class RCL:
         self._setup(vec_env, saved.policy_settings, saved.algo_settings, device)
         with _file_errors(source):
             self._restore(saved.progress, saved.randomness, checkpoint.tensors)
+            if resume and self.env is not None and saved.run is not None:
+                self._restore_run(saved.run, checkpoint.tensors["run"])
+            elif self.env is not None and self.config["seed"] is not None:  # new episodes, not the first ones again
+                self.env.seed(_derived_seed(self.config["seed"], 2, self.model.num_timesteps))
         return self
 
     def _restore(self, progress: dict[str, Any], randomness: dict[str, Any], tensors: dict[str, Any]) -> None:
@@ -535,10 +647,50 @@ class RCL:
         self.model._n_updates = int(progress["n_updates"])
         self._carried_env_steps = int(progress["carried_env_steps"])
         self._saved_episodes = int(progress["episodes"])
+        window = self.model._stats_window_size
+        self.model.ep_info_buffer = deque(
+            ({"r": info["r"], "l": int(info["l"]), "t": info["t"]} for info in progress["recent_episodes"]), window
+        )
+        self.model.ep_success_buffer = deque((bool(success) for success in progress["recent_successes"]), window)
         if self.env is not None:
             self.env.episodes_finished = self._saved_episodes
-            if self.config["seed"] is not None:  # new episodes, not the first ones again
-                self.env.seed(_derived_seed(self.config["seed"], 2, self.model.num_timesteps))
+
+
+class _UpdateHooks:
+    """What RCL asks between an update and the next rollout: per-update callbacks, then the episode budget.
+
+    SB3's loop alternates rollout and update; ``before_rollout`` runs at the start of each rollout, so after every
+    update but a call's last, which :meth:`after_last_update` covers.
+    """
+
+    def __init__(self, model: RCL, per_update: list[Any], episode_target: int | None) -> None:
+        self.model, self.per_update, self.episode_target = model, per_update, episode_target
+        self.rollouts = self.noticed = 0
+        self.stopped = False
+        for item in per_update:
+            if hasattr(item, "init_callback"):
+                item.init_callback(model)
+
+    def _notice_update(self) -> None:
+        if self.noticed < self.rollouts:  # an update happened since the last notice
+            self.noticed = self.rollouts
+            for item in self.per_update:
+                if item.on_step() is False:
+                    self.stopped = True
+
+    def before_rollout(self) -> bool:
+        """True to stop training here (a callback said so, or the episode budget is reached)."""
+        self._notice_update()
+        if self.stopped or (
+            self.episode_target is not None and self.model.env.episodes_finished >= self.episode_target
+        ):
+            return True
+        self.rollouts += 1
+        return False
+
+    def after_last_update(self) -> None:
+        """Tell the per-update callbacks about the call's last update."""
+        self._notice_update()
 
 
 @contextlib.contextmanager
@@ -561,6 +713,7 @@ class _SavedModel:
     action_space: spaces.Space
     progress: dict[str, Any]
     randomness: dict[str, Any]
+    run: dict[str, Any] | None
 
     @classmethod
     def read(cls, meta: dict[str, Any]) -> _SavedModel:
@@ -576,6 +729,7 @@ class _SavedModel:
             action_space=space_from_json(meta["spaces"]["action"]),
             progress=dict(meta["progress"]),
             randomness=dict(meta["randomness"]),
+            run=meta["run"],
         )
 
     def config_for(self, env: Any) -> dict[str, Any]:
@@ -595,6 +749,10 @@ class _SavedModel:
                 f"env does not fit the model: it observes {env.observation_space} and acts in {env.action_space}; "
                 f"the model was trained on {self.observation_space} and {self.action_space}"
             )
+
+
+def _shapes(arrays: Mapping[str, np.ndarray]) -> dict[str, tuple[int, ...]]:
+    return {key: tuple(value.shape) for key, value in arrays.items()}
 
 
 def _refuse_zip(path: Path) -> None:
@@ -640,8 +798,8 @@ class _SpacesOnly(VecEnv):
 def _env_config(env: Any, n_envs: int | None, env_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
     """What :func:`_build_env` needs and :meth:`RCL.save` stores about the env."""
     if isinstance(env, str):
-        if env not in commgrid.COMM_ENV_IDS:
-            raise ValueError(f"env must be one of the comm ids {list(commgrid.COMM_ENV_IDS)}, got {env!r}")
+        if env not in commgrid.ALL_COMM_IDS:
+            raise ValueError(f"env must be one of the comm ids {list(commgrid.ALL_COMM_IDS)}, got {env!r}")
         n_envs = DEFAULT_N_ENVS if n_envs is None else positive_int("n_envs", n_envs)
         return {"env_id": env, "env_kwargs": dict(env_kwargs or {}), "n_envs": n_envs}
     if isinstance(env, VectorCommChannel):
