@@ -316,3 +316,18 @@ def test_analyze_command_applies_noise_option(tmp_path, capsys):
                               "bitflip:0.2", "--out", str(tmp_path / "p.png")])
     assert run_analyze(args) == 0
     assert "I(target; received), decoder" in capsys.readouterr().out
+
+
+def test_search_targets_are_the_goals_the_sender_has_seen():
+    env = "commgrid/CoordinatedSearchComm-v0"
+    samples = collect_messages(GoalTeller("independent"), env, n_episodes=8, seed=0, n_envs=4, size=4, max_cycles=6,
+                               message_bits=4)
+    unseen = 16  # size²: the sender has not seen the receiver's goal yet
+    assert set(np.unique(samples.target)) <= set(range(17))
+    assert (samples.target == unseen).any() and (samples.target < unseen).any()
+    # once seen, a goal stays known until the episode ends
+    for episode in np.unique(samples.episode):
+        rows = samples.episode == episode
+        for link in range(2):
+            known = samples.target[rows][link::2] < unseen
+            assert not (np.diff(known.astype(int)) < 0).any()
