@@ -801,25 +801,11 @@ def add_analyze_parser(subparsers: Any) -> argparse.ArgumentParser:
     return parser
 
 
-def model_and_env(args: argparse.Namespace) -> tuple[Any, str, dict[str, Any]]:
-    """Load ``args.model`` and resolve the env id and arguments from it and the command's env options."""
-    from baselines.cli import _env_kwargs
-    from baselines.experiment import load_model, model_env, parse_noise
-
-    model = load_model(args.model)
-    env_id, kwargs = model_env(model)
-    env_id = args.env or env_id
-    if env_id is None:
-        raise ValueError("the model does not name its env; pass --env")
-    kwargs.update(_env_kwargs(args))
-    if getattr(args, "noise", "paper") != "paper":
-        kwargs["noise"] = parse_noise(args.noise)
-    return model, env_id, kwargs
-
-
 def run_analyze(args: argparse.Namespace) -> int:
     """``commgrid analyze``: print the protocol report of ``args.model`` and write its plot (and JSON)."""
-    model, env_id, kwargs = model_and_env(args)
+    from baselines.cli import load_model_and_env
+
+    model, env_id, kwargs = load_model_and_env(args)
     report = protocol_report(model, env_id, n_episodes=max(2, args.episodes), seed=args.seed,
                              deterministic=args.deterministic, **kwargs)
     print(report.format())

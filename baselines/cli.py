@@ -1,8 +1,10 @@
-"""The ``commgrid`` command: train, evaluate, plot, render and benchmark.
+"""The ``commgrid`` command: train, evaluate (over one channel or a sweep), analyze, plot, render and benchmark.
 
     commgrid train                                   # the paper's method on 10×10 hidden-goal, 2M env-steps
     commgrid train --estimator noisy_dither --env commgrid/HiddenGoalNoisyComm-v0 --size 5 --timesteps 300000
     commgrid evaluate runs/dither/model.pt --episodes 200
+    commgrid evaluate runs/dither/model.pt --sweep bitflip:0,0.05,0.1,0.2,0.3
+    commgrid analyze runs/dither/model.pt --episodes 1000
     commgrid plot runs/*/curve.csv --out curves.png
     commgrid gif runs/dither/model.pt --out episode.gif
     commgrid bench
@@ -221,8 +223,8 @@ def _check_model_fits(model: Any, env_id: str, kwargs: dict) -> None:
                          f"{theirs[2]} bits; evaluate it on its own env or with matching --size/--num-agents")
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from baselines.evaluation import evaluate
+def load_model_and_env(args: argparse.Namespace) -> tuple[Any, str, dict[str, Any]]:
+    """Load ``args.model`` and resolve its env id and arguments from the file and the command's env options."""
     from baselines.experiment import load_model, model_env, parse_noise
 
     model = load_model(args.model)
@@ -231,9 +233,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if env_id is None:
         raise ValueError("the model does not name its env; pass --env")
     kwargs.update(_env_kwargs(args))
-    if args.noise != "paper":
+    if getattr(args, "noise", "paper") != "paper":
         kwargs["noise"] = parse_noise(args.noise)
     _check_model_fits(model, env_id, kwargs)
+    return model, env_id, kwargs
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from baselines.evaluation import evaluate, run_sweep
+
+    if args.sweep:
+        return run_sweep(args)
+    model, env_id, kwargs = load_model_and_env(args)
     result = evaluate(model, env_id, n_episodes=args.episodes, deterministic=args.deterministic, seed=args.seed,
                       **kwargs)
     print(json.dumps({key: round(value, 3) for key, value in result.as_dict().items()}))
@@ -410,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     from baselines.estimators import ESTIMATOR_NAMES
     parser = argparse.ArgumentParser(prog="commgrid", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    from baselines.analysis import add_analyze_parser
+    from baselines.evaluation import add_sweep_arguments
+
     commands = parser.add_subparsers(dest="command", required=True)
 
     train = commands.add_parser("train", help="train a method and evaluate it")
@@ -456,7 +470,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--episodes", type=_positive_int, default=200, help="episodes (default 200)")
     evaluate.add_argument("--seed", type=int, default=12345, help="evaluation seed")
     evaluate.add_argument("--deterministic", action="store_true", help="greedy actions")
+    add_sweep_arguments(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)
+    add_analyze_parser(commands)
 
     plot = commands.add_parser("plot", help="plot learning curves (mean ± std over runs of the same label)")
     plot.add_argument("curves", nargs="+", help="curve.csv files")

@@ -376,12 +376,12 @@ def add_sweep_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
 
 def run_sweep(args: argparse.Namespace) -> int:
     """``commgrid evaluate MODEL --sweep SPEC``: print the sweep's table and write its plot and table."""
-    from baselines.analysis import model_and_env
+    from baselines.cli import load_model_and_env
 
     noises = parse_sweep(args.sweep)
     if getattr(args, "noise", "paper") != "paper":
         raise ValueError(f"--sweep sets the channel; drop --noise {args.noise}")
-    model, env_id, kwargs = model_and_env(args)
+    model, env_id, kwargs = load_model_and_env(args)
     kwargs.pop("noise", None)
     points = noise_sweep(model, env_id, noises, n_episodes=args.episodes, seed=args.seed,
                          deterministic=args.deterministic, **kwargs)

@@ -201,3 +201,17 @@ def test_the_scripts_argument_helper():
     assert parse_script_args(Options, argv=["--rate", "none"]).rate is None
     with pytest.raises(SystemExit):
         parse_script_args(Options, argv=["--count", "1.5"])
+
+
+def test_evaluate_sweep_and_analyze_are_wired_into_the_command(trained, tmp_path, capsys):
+    model = str(trained / "model.pt")
+    assert main(["evaluate", model, "--sweep", "bitflip:0,0.3", "--episodes", "10", "--sweep-out",
+                 str(tmp_path / "sweep.png")]) == 0
+    table = capsys.readouterr().out
+    assert "| none |" in table and "| bitflip:0.3 |" in table
+    assert (tmp_path / "sweep.png").exists() and (tmp_path / "sweep.md").read_text().startswith("| channel")
+    assert main(["analyze", model, "--episodes", "10", "--out", str(tmp_path / "protocol.png"), "--json",
+                 str(tmp_path / "protocol.json")]) == 0
+    report = json.loads((tmp_path / "protocol.json").read_text())
+    assert report["bits_available"] == 40 and "mutual_information_bits" in report
+    assert Image.open(tmp_path / "protocol.png").size[0] > 0
