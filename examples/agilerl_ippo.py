@@ -18,8 +18,6 @@ SB3 needs ~1.5M env steps on a 3×3 grid, see the README), which is what ``basel
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import functools
 import time
 from collections.abc import Callable, Sequence
@@ -31,6 +29,7 @@ from agilerl.algorithms.ippo import IPPO
 from agilerl.vector.pz_async_vec_env import AsyncPettingZooVecEnv
 
 import commgrid
+from baselines.cli import parse_script_args
 from wrappers import FlattenComm
 
 
@@ -161,10 +160,7 @@ def pettingzoo_policy(agent: IPPO) -> Callable[[dict], dict]:
 
 # -- main ------------------------------------------------------------------------------------------------------------
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    for field in dataclasses.fields(Args):
-        parser.add_argument(f"--{field.name.replace('_', '-')}", type=type(field.default), default=field.default)
-    return Args(**vars(parser.parse_args(argv)))
+    return parse_script_args(Args, __doc__.splitlines()[0], None if argv is None else list(argv))
 
 
 def main(argv: Sequence[str] | None = None) -> None:

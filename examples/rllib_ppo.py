@@ -19,8 +19,6 @@ On a Ray cluster (from a node of it, commgrid installed on every node; see the R
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import math
 import sys
 import time
@@ -39,6 +37,8 @@ from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.rllib.utils.numpy import flatten_inputs_to_1d_tensor
 from ray.rllib.utils.spaces.space_utils import get_base_struct_from_space
 from ray.tune.registry import register_env
+
+from baselines.cli import parse_script_args
 
 if __name__ != "__main__":  # imported (examples/ is no package): workers cannot import this file, so ship its code
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -170,10 +170,7 @@ def pettingzoo_policy(module, env) -> Callable[[dict], dict]:
 
 # -- main ------------------------------------------------------------------------------------------------------------
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    for field in dataclasses.fields(Args):
-        parser.add_argument(f"--{field.name.replace('_', '-')}", type=type(field.default), default=field.default)
-    return Args(**vars(parser.parse_args(argv)))
+    return parse_script_args(Args, __doc__.splitlines()[0], None if argv is None else list(argv))
 
 
 def main(argv: Sequence[str] | None = None) -> None:

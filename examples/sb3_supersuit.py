@@ -22,8 +22,6 @@ SB3 needs ~1.5M env steps on a 3×3 grid, see the README), which is what ``basel
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -36,6 +34,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecMonitor
 
 import commgrid  # noqa: F401  (registers the commgrid ids with PettingZoo)
+from baselines.cli import parse_script_args
 from baselines.sb3_vecenv import SupersuitVecEnv
 from wrappers import FlattenComm
 
@@ -112,10 +111,7 @@ def pettingzoo_policy(model: PPO):
 
 # -- main ------------------------------------------------------------------------------------------------------------
 def parse_args(argv: Sequence[str] | None = None) -> Args:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    for field in dataclasses.fields(Args):
-        parser.add_argument(f"--{field.name.replace('_', '-')}", type=type(field.default), default=field.default)
-    return Args(**vars(parser.parse_args(argv)))
+    return parse_script_args(Args, __doc__.splitlines()[0], None if argv is None else list(argv))
 
 
 def main(argv: Sequence[str] | None = None) -> None:
