@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import inspect
 import json
 import math
 import pickle
@@ -25,9 +26,9 @@ from baselines.checkpoint import CheckpointError
 from baselines.diffcomm import DiffComm
 from baselines.evaluation import EvaluationResult, evaluate
 from commgrid._io import atomic_open, atomic_write_text
-from wrappers import BitFlip, ChannelNoise, Compose, DistanceBitFlip, GilbertElliott, MessageDrop
+from wrappers import ChannelNoise, Compose
 from wrappers._checks import check_choice, check_seed, positive_int
-from wrappers.noise import noise_to_config
+from wrappers.noise import NOISE_MODELS, noise_to_config
 
 __all__ = [
     "CURVE_FIELDS",
@@ -50,12 +51,18 @@ CURVE_FIELDS = ("env_steps", "episodes", "wall_time", "ep_len_mean", "ep_rew_mea
 METHODS = ("diffcomm", "rcl")
 EPISODE_BUDGET_CHUNK = 256  # the fewest env-steps trained between checks of an episode budget
 
-NOISE_MODELS = {
-    "bitflip": (BitFlip, "p01[,p10]"),
-    "drop": (MessageDrop, "p"),
-    "gilbert": (GilbertElliott, "p_good_to_bad,p_bad_to_good[,flip_good,flip_bad]"),
-    "distance": (DistanceBitFlip, "p_near,p_far,radius"),
-}
+
+
+def _spec_usage(model: type[ChannelNoise]) -> str:
+    """``p01[,p10]``: a model's fields as a noise spec takes them, the optional ones in brackets."""
+    parameters = list(inspect.signature(model.__init__).parameters.values())[1:]
+    required = [p.name for p in parameters if p.default is inspect.Parameter.empty]
+    optional = [p.name for p in parameters if p.default is not inspect.Parameter.empty]
+    return ",".join(required) + (f"[,{','.join(optional)}]" if optional else "")
+
+
+# the noise specs' names and arguments, read from the models themselves (wrappers.noise declares them once)
+NOISE_SPECS = {model.spec_name: (model, _spec_usage(model)) for model in NOISE_MODELS}
 
 
 def parse_noise(spec: str | None) -> ChannelNoise | str | None:
@@ -79,14 +86,14 @@ def parse_noise(spec: str | None) -> ChannelNoise | str | None:
     models = []
     for part in spec.split("+"):
         name, _, arguments = part.partition(":")
-        if name not in NOISE_MODELS:
+        if name not in NOISE_SPECS:
             raise ValueError(f"unknown noise model {name!r} in {spec!r}; expected none, paper or one of "
-                             + ", ".join(f"{key}:{usage}" for key, (_, usage) in NOISE_MODELS.items()))
+                             + ", ".join(f"{key}:{usage}" for key, (_, usage) in NOISE_SPECS.items()))
         try:
             values = [float(value) for value in arguments.split(",")] if arguments else []
         except ValueError as error:
-            raise ValueError(f"noise {part!r}: arguments must be numbers, {NOISE_MODELS[name][1]}") from error
-        models.append(NOISE_MODELS[name][0](*values))
+            raise ValueError(f"noise {part!r}: arguments must be numbers, {NOISE_SPECS[name][1]}") from error
+        models.append(NOISE_SPECS[name][0](*values))
     return models[0] if len(models) == 1 else Compose(*models)
 
 

@@ -445,3 +445,17 @@ def test_large_calls_through_drawn_ahead_keep_the_rates(p01, p10):
     assert_rate(np.count_nonzero(flipped & bits), 20 * np.count_nonzero(bits), p10)
     for kind in (bits, ~bits):  # within one kind of sent bit (their rates differ), calls are independent
         assert_uncorrelated(flipped[:-1][:, kind], flipped[1:][:, kind])
+
+
+def test_every_model_declares_its_fields_once_and_both_readers_use_them():
+    from baselines.experiment import NOISE_SPECS, parse_noise
+    from wrappers.noise import NOISE_MODELS, config_fields, noise_from_config, noise_to_config
+
+    assert sorted(NOISE_SPECS) == sorted(model.spec_name for model in NOISE_MODELS)
+    for model in NOISE_MODELS:
+        values = [0.1 + 0.1 * i for i in range(len(config_fields(model)))]
+        noise = model(*values)
+        config = noise_to_config(noise)
+        assert config == {"type": model.__name__, **dict(zip(config_fields(model), values))}
+        assert noise_to_config(noise_from_config(config)) == config
+        assert noise_to_config(parse_noise(f"{model.spec_name}:{','.join(map(str, values))}")) == config

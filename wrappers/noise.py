@@ -15,6 +15,7 @@ once, which is how both channel faces use every model.
 
 from __future__ import annotations
 
+import inspect
 import numbers
 
 import numpy as np
@@ -280,6 +281,8 @@ class BitFlip(ChannelNoise):
 
     memoryless = True
 
+    spec_name = "bitflip"  # its name in noise specs such as ``bitflip:...`` (the CLI's --noise)
+
     def __init__(self, p01: float, p10: float | None = None):
         self.p01 = probability("p01", p01)
         self.p10 = self.p01 if p10 is None else probability("p10", p10)
@@ -354,6 +357,8 @@ class MessageDrop(ChannelNoise):
 
     memoryless = True
 
+    spec_name = "drop"  # its name in noise specs such as ``drop:...`` (the CLI's --noise)
+
     def __init__(self, p: float):
         self.p = probability("p", p)
 
@@ -392,6 +397,8 @@ class GilbertElliott(ChannelNoise):
         >>> channel(np.zeros((8, 2, 1, 40), dtype=bool), rng).shape
         (8, 2, 1, 40)
     """
+
+    spec_name = "gilbert"  # its name in noise specs such as ``gilbert:...`` (the CLI's --noise)
 
     def __init__(self, p_good_to_bad: float, p_bad_to_good: float, flip_good: float = 0.0, flip_bad: float = 0.5):
         self.p_good_to_bad = probability("p_good_to_bad", p_good_to_bad)
@@ -504,6 +511,8 @@ class DistanceBitFlip(ChannelNoise):
     """
 
     requires_distance = True
+
+    spec_name = "distance"  # its name in noise specs such as ``distance:...`` (the CLI's --noise)
 
     def __init__(self, p_near: float, p_far: float, radius: float):
         self.p_near = probability("p_near", p_near)
@@ -706,6 +715,7 @@ class DrawnAhead(ChannelNoise):
 
 
 __all__ = [
+    "NOISE_MODELS",
     "BitFlip",
     "ChannelNoise",
     "Compose",
@@ -713,6 +723,7 @@ __all__ = [
     "DrawnAhead",
     "GilbertElliott",
     "MessageDrop",
+    "config_fields",
     "poisson_hits",
     "received_bits",
     "uniform_below",
@@ -720,12 +731,19 @@ __all__ = [
 ]
 
 
-_PARAMETERS: dict[str, tuple[type[ChannelNoise], tuple[str, ...]]] = {
-    "BitFlip": (BitFlip, ("p01", "p10")),
-    "MessageDrop": (MessageDrop, ("p",)),
-    "GilbertElliott": (GilbertElliott, ("p_good_to_bad", "p_bad_to_good", "flip_good", "flip_bad")),
-    "DistanceBitFlip": (DistanceBitFlip, ("p_near", "p_far", "radius")),
-}
+NOISE_MODELS: tuple[type[ChannelNoise], ...] = (BitFlip, MessageDrop, GilbertElliott, DistanceBitFlip)
+_BY_NAME = {model.__name__: model for model in NOISE_MODELS}
+
+
+def config_fields(model: type[ChannelNoise]) -> tuple[str, ...]:
+    """A model's config fields: its constructor's parameters, which it keeps as attributes of the same names (the
+    one place the fields are declared; configs, checkpoints and the CLI's noise specs all read them from here).
+
+    Example:
+        >>> config_fields(GilbertElliott)
+        ('p_good_to_bad', 'p_bad_to_good', 'flip_good', 'flip_bad')
+    """
+    return tuple(inspect.signature(model.__init__).parameters)[1:]
 
 
 def noise_to_config(noise: ChannelNoise | None) -> dict | None:
@@ -743,9 +761,9 @@ def noise_to_config(noise: ChannelNoise | None) -> dict | None:
     if isinstance(noise, Compose):
         return {"type": "Compose", "models": [noise_to_config(model) for model in noise.models]}
     name = type(noise).__name__
-    if name not in _PARAMETERS or type(noise) is not _PARAMETERS[name][0]:
-        raise TypeError(f"cannot describe noise model {noise!r}; known models are {sorted(_PARAMETERS)}")
-    return {"type": name, **{field: getattr(noise, field) for field in _PARAMETERS[name][1]}}
+    if _BY_NAME.get(name) is not type(noise):
+        raise TypeError(f"cannot describe noise model {noise!r}; known models are {sorted(_BY_NAME)}")
+    return {"type": name, **{field: getattr(noise, field) for field in config_fields(type(noise))}}
 
 
 def noise_from_config(config: dict | None) -> ChannelNoise | None:
@@ -762,6 +780,6 @@ def noise_from_config(config: dict | None) -> ChannelNoise | None:
     fields = {key: value for key, value in config.items() if key != "type"}
     if config["type"] == "Compose":
         return Compose(*(noise_from_config(model) for model in fields["models"]))
-    if config["type"] not in _PARAMETERS:
-        raise ValueError(f"unknown noise type {config['type']!r}; expected one of {sorted(_PARAMETERS)} or Compose")
-    return _PARAMETERS[config["type"]][0](**fields)
+    if config["type"] not in _BY_NAME:
+        raise ValueError(f"unknown noise type {config['type']!r}; expected one of {sorted(_BY_NAME)} or Compose")
+    return _BY_NAME[config["type"]](**fields)
