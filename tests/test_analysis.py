@@ -150,6 +150,8 @@ def test_decoder_bound_with_a_condition_counts_only_new_information():
         (lambda: decoder_information(np.zeros((4, 1)), np.zeros(4), np.arange(4), seed=-1), ValueError),
         (lambda: decoder_information(np.zeros((4, 1)), np.zeros(4), np.arange(4), seed=1.5), TypeError),
     ],
+    ids=["entropy-lengths", "entropy-empty", "information-lengths", "decoder-lengths", "decoder-seed-negative",
+         "decoder-seed-float"],
 )
 def test_bad_estimator_input_is_refused(call, error):
     with pytest.raises(error):

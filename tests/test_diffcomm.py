@@ -185,7 +185,8 @@ def test_bad_arguments():
 @pytest.mark.parametrize("name", ["learning_rate", "critic_learning_rate", "ent_coef", "vf_coef", "max_grad_norm",
                                   "lr_decay", "gamma", "gae_lambda"])
 @pytest.mark.parametrize("value, error", [(-0.5, ValueError), (float("nan"), ValueError), (float("inf"), ValueError),
-                                          ("0.1", TypeError), (True, TypeError)])
+                                          ("0.1", TypeError), (True, TypeError)],
+                         ids=["negative", "nan", "inf", "str", "bool"])
 def test_bad_optimiser_values_are_refused_where_they_enter(name, value, error):
     with pytest.raises(error, match=name):
         small_model(**{name: value})

@@ -255,6 +255,9 @@ def test_repr_names_the_parameters_and_round_trips(noise, text):
         (lambda: Compose(), ValueError, "at least one"),
         (lambda: Compose(BitFlip(0.1), "flip"), TypeError, "got 'flip'"),
     ],
+    ids=["bitflip-p01-high", "bitflip-p10-negative", "bitflip-nan", "bitflip-str", "bitflip-bool", "drop-high",
+         "gilbert-zero-exit", "gilbert-high", "gilbert-flip-good", "gilbert-flip-bad", "distance-p-far",
+         "distance-radius-negative", "distance-radius-inf", "distance-radius-str", "compose-empty", "compose-str"],
 )
 def test_bad_parameters_are_refused_with_the_value(build, error, match):
     with pytest.raises(error, match=match):

@@ -628,6 +628,7 @@ def _flip(data, index):
         ("empty.pt", lambda data: b"", "not a commgrid checkpoint"),
         ("foreign.pt", lambda data: np.random.default_rng(0).bytes(4096), "not a commgrid checkpoint"),
     ],
+    ids=["flipped-payload", "flipped-header", "truncated", "empty", "foreign"],
 )
 def test_damaged_truncated_and_foreign_files_are_refused_naming_the_file(saved_rcl, tmp_path, name, change, match):
     _, path = saved_rcl

@@ -57,6 +57,7 @@ def test_comm_ids_carry_the_paper_settings(env_id, noise):
         lambda: MessageDrop(0.2),
         lambda: MessageDrop(0.2) | BitFlip(0.1, 0.05),
     ],
+    ids=["noise-free", "bitflip", "gilbert-elliott", "drop", "drop+bitflip"],
 )
 def test_both_faces_deliver_the_same_bits(noise_factory):
     """For the memoryless models, over three blocks of drawn-ahead masks (819 steps of 80 bits each)."""
