@@ -31,8 +31,8 @@ from torch import nn
 import commgrid
 from baselines.callbacks import as_callback
 from baselines.checkpoint import load_checkpoint, save_checkpoint
-from baselines.codec import SharedKey
 from baselines.estimators import KeyContext, MessageEstimator, estimator_arguments, make_estimator
+from baselines.key import SharedKey
 from baselines.logger import TrainingLogger, make_logger
 from baselines.networks import Actor, CentralCritic, NetworkConfig, network_config
 from baselines.policy import ParallelPolicy

@@ -14,7 +14,7 @@ without changing the values.
 
 Receiver j's senders are ``sender_index(K)[j] = [i for i in range(K) if i != j]`` (possible_agents order skipping
 j), the same convention as the wrappers package. Shared randomness (dither, permutations, Gumbel noise) comes from
-the :class:`~baselines.codec.SharedKey` in the :class:`KeyContext`, so encode and decode agree without state.
+the :class:`~baselines.key.SharedKey` in the :class:`KeyContext`, so encode and decode agree without state.
 
 - ``real``: ẑ = z over an unlimited analog link (no bits).
 - ``none``: zeros, no gradient (no communication).
@@ -43,13 +43,12 @@ import torch
 from baselines.codec import (
     DitheredQuantizer,
     RotationCodec,
-    SharedKey,
-    _episode_step_arrays,
     bits_per_symbol,
     bits_to_symbols,
     saturate_symbols,
     symbols_to_bits,
 )
+from baselines.key import SharedKey, _episode_step_arrays
 from wrappers._checks import check_int, check_real
 from wrappers.routing import sender_index
 

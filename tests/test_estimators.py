@@ -8,7 +8,7 @@ import torch
 from conftest import flip_bits
 from scipy import integrate
 
-from baselines.codec import SharedKey, symbols_to_bits
+from baselines.codec import symbols_to_bits
 from baselines.estimators import (
     ESTIMATOR_NAMES,
     DRUEstimator,
@@ -17,6 +17,7 @@ from baselines.estimators import (
     make_estimator,
     sender_index,
 )
+from baselines.key import SharedKey
 
 
 def deliver(bits: np.ndarray) -> np.ndarray:
