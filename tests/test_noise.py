@@ -451,6 +451,7 @@ def test_large_calls_through_drawn_ahead_keep_the_rates(p01, p10):
 
 
 def test_every_model_declares_its_fields_once_and_both_readers_use_them():
+    pytest.importorskip("torch")  # the CLI's reader lives in baselines
     from baselines.experiment import NOISE_SPECS, parse_noise
     from wrappers.noise import NOISE_MODELS, config_fields, noise_from_config, noise_to_config
 
