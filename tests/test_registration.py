@@ -198,3 +198,21 @@ def test_unknown_ids_are_refused():
         commgrid.make_parallel("commgrid/Nope-v0")
     with pytest.raises(TypeError, match="env_id must be a str"):
         commgrid.make_vector(3, 2)
+
+
+@pytest.mark.skipif(not PETTINGZOO_REGISTRY, reason="pettingzoo < 1.27 has no pettingzoo.make")
+@pytest.mark.parametrize("env_id", commgrid.ENV_IDS)
+def test_registry_kwargs_pass_through(env_id):
+    env = pettingzoo.make("parallel", env_id, size=7, num_agents=3, max_cycles=9)
+    assert (env.world.size, env.world.num_agents, env.world.max_cycles) == (7, 3, 9)
+    assert env.possible_agents == ["agent_0", "agent_1", "agent_2"]
+
+
+@pytest.mark.skipif(not PETTINGZOO_REGISTRY, reason="pettingzoo < 1.27 has no pettingzoo.make")
+def test_unknown_ids_raise():
+    with pytest.raises(ValueError, match="HiddenGoal-v9"):
+        commgrid.make_parallel("commgrid/HiddenGoal-v9")
+    with pytest.raises(pettingzoo.env_registry.exceptions.PettingZooRegistryError):
+        pettingzoo.make("parallel", "commgrid/Nope-v0")
+    with pytest.raises(gymnasium.error.Error):
+        gymnasium.make("commgrid:commgrid/Nope-v0")
