@@ -115,6 +115,22 @@ def flipped_fraction(transitions: list[tuple[dict, dict, dict]], message_bits: i
 SMALL = {"size": 3, "max_cycles": 6, "message_bits": 8}
 
 
+def check_bits_arrive(noise_free: pettingzoo.ParallelEnv, noisy: pettingzoo.ParallelEnv,
+                      act: Callable[[dict], dict], message_bits: int) -> None:
+    """A trained policy's bits reach the partner one step late on the noise-free id, and BitFlip(0.1, 0.05) flips
+    5% to 10% of them on the noisy id (100 steps, 2 receivers), whatever the policy sends."""
+    assert assert_messages_travel(run_policy(noise_free, act, steps=50), message_bits) == 50 * 2 * message_bits
+    tolerance = binomial_tolerance(0.1, 100 * 2 * message_bits)
+    assert 0.05 - tolerance < flipped_fraction(run_policy(noisy, act, steps=100), message_bits) < 0.10 + tolerance
+
+
+def check_every_argument_is_a_flag(name: str) -> None:
+    """The example's command line fills its dataclass of arguments."""
+    example = load_example(name)
+    args = example.parse_args(["--size", "4", "--env-id", "commgrid/CoordinatedSearchNoisyComm-v0", "--seed", "3"])
+    assert args == example.Args(size=4, env_id="commgrid/CoordinatedSearchNoisyComm-v0", seed=3)
+
+
 def random_policy(env: pettingzoo.ParallelEnv, seed: int = 0) -> Callable[[dict], dict]:
     for agent in env.possible_agents:
         env.action_space(agent).seed(seed + env.possible_agents.index(agent))

@@ -10,8 +10,7 @@ import pettingzoo
 import pytest
 
 pytest.importorskip("ray.rllib")
-from conftest import binomial_tolerance
-from test_engines_common import assert_messages_travel, flipped_fraction, load_example, run_policy
+from test_engines_common import check_bits_arrive, check_every_argument_is_a_flag, load_example
 
 pytestmark = pytest.mark.slow
 
@@ -38,14 +37,8 @@ def test_trained_module_sends_bits_that_arrive(trained):
     kwargs = args.env_kwargs()
     noise_free = pettingzoo.make("parallel", args.env_id, **kwargs, noise=None)
     act = example.pettingzoo_policy(result.module, noise_free)
-    assert assert_messages_travel(run_policy(noise_free, act, steps=50), args.message_bits) == 50 * 2 * 8
-    noisy = pettingzoo.make("parallel", args.env_id, **kwargs)
-    # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 100 steps, 2 receivers, 8 bits
-    tolerance = binomial_tolerance(0.1, 100 * 2 * 8)
-    assert 0.05 - tolerance < flipped_fraction(run_policy(noisy, act, steps=100), args.message_bits) < 0.10 + tolerance
+    check_bits_arrive(noise_free, pettingzoo.make("parallel", args.env_id, **kwargs), act, args.message_bits)
 
 
 def test_every_argument_is_a_flag():
-    example = load_example("rllib_ppo")
-    args = example.parse_args(["--size", "4", "--env-id", "commgrid/CoordinatedSearchNoisyComm-v0", "--seed", "3"])
-    assert args == example.Args(size=4, env_id="commgrid/CoordinatedSearchNoisyComm-v0", seed=3)
+    check_every_argument_is_a_flag("rllib_ppo")

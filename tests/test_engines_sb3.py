@@ -8,8 +8,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("supersuit")
-from conftest import binomial_tolerance
-from test_engines_common import assert_messages_travel, flipped_fraction, load_example, run_policy
+from test_engines_common import check_bits_arrive, check_every_argument_is_a_flag, load_example
 
 pytestmark = pytest.mark.slow
 
@@ -35,17 +34,11 @@ def test_trains_whole_rollouts_of_every_slot_with_a_finite_loss(trained):
 
 def test_trained_policy_sends_bits_that_arrive(trained):
     example, args, result = trained
-    act = example.pettingzoo_policy(result.model)
     kwargs = args.env_kwargs()
-    noise_free = example.make_pettingzoo_env(args.env_id, {**kwargs, "noise": None})
-    assert assert_messages_travel(run_policy(noise_free, act, steps=50), args.message_bits) == 50 * 2 * 8
-    noisy = example.make_pettingzoo_env(args.env_id, kwargs)
-    # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 100 steps, 2 receivers, 8 bits
-    tolerance = binomial_tolerance(0.1, 100 * 2 * 8)
-    assert 0.05 - tolerance < flipped_fraction(run_policy(noisy, act, steps=100), args.message_bits) < 0.10 + tolerance
+    act = example.pettingzoo_policy(result.model)
+    check_bits_arrive(example.make_pettingzoo_env(args.env_id, {**kwargs, "noise": None}),
+                      example.make_pettingzoo_env(args.env_id, kwargs), act, args.message_bits)
 
 
 def test_every_argument_is_a_flag():
-    example = load_example("sb3_supersuit")
-    args = example.parse_args(["--size", "4", "--env-id", "commgrid/CoordinatedSearchNoisyComm-v0", "--seed", "3"])
-    assert args == example.Args(size=4, env_id="commgrid/CoordinatedSearchNoisyComm-v0", seed=3)
+    check_every_argument_is_a_flag("sb3_supersuit")

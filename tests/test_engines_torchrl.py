@@ -7,13 +7,7 @@ import math
 import pytest
 
 pytest.importorskip("torchrl")
-from conftest import binomial_tolerance
-from test_engines_common import (
-    assert_messages_travel,
-    flipped_fraction,
-    load_example,
-    run_policy,
-)
+from test_engines_common import check_bits_arrive, check_every_argument_is_a_flag, load_example
 
 pytestmark = pytest.mark.slow
 
@@ -38,17 +32,11 @@ def test_trains_the_requested_env_steps_with_finite_losses(trained):
 
 def test_trained_actor_sends_bits_that_arrive(trained):
     example, args, result = trained
-    act = example.pettingzoo_policy(result.actor)
     kwargs = args.env_kwargs()
-    noise_free = example.make_pettingzoo_env(args.env_id, {**kwargs, "noise": None})
-    assert assert_messages_travel(run_policy(noise_free, act, steps=50), args.message_bits) == 50 * 2 * 8
-    noisy = example.make_pettingzoo_env(args.env_id, kwargs)
-    # BitFlip(0.1, 0.05): 5% to 10% of the bits flip, whatever the policy sends; 100 steps, 2 receivers, 8 bits
-    tolerance = binomial_tolerance(0.1, 100 * 2 * 8)
-    assert 0.05 - tolerance < flipped_fraction(run_policy(noisy, act, steps=100), args.message_bits) < 0.10 + tolerance
+    act = example.pettingzoo_policy(result.actor)
+    check_bits_arrive(example.make_pettingzoo_env(args.env_id, {**kwargs, "noise": None}),
+                      example.make_pettingzoo_env(args.env_id, kwargs), act, args.message_bits)
 
 
 def test_every_argument_is_a_flag():
-    example = load_example("torchrl_ppo")
-    args = example.parse_args(["--size", "4", "--env-id", "commgrid/CoordinatedSearchNoisyComm-v0", "--seed", "3"])
-    assert args == example.Args(size=4, env_id="commgrid/CoordinatedSearchNoisyComm-v0", seed=3)
+    check_every_argument_is_a_flag("torchrl_ppo")
