@@ -403,6 +403,22 @@ def test_poisson_points_hit_every_entry_independently_with_p(p):
     assert_uncorrelated(mask[:-1], mask[1:])  # consecutive draws
 
 
+def test_poisson_points_cover_every_power_of_two_piece_at_rate_p():
+    from wrappers.noise import poisson_points, power_of_two_pieces
+
+    size, draws, p = 65_536 + 16_384 + 4 + 1, 400, 0.1
+    sizes, offsets, _ = power_of_two_pieces(size)
+    assert sizes == [65_536, 16_384, 4, 1] and offsets.tolist() == [0, 65_536, 81_920, 81_924]
+    rng = np.random.default_rng(13)
+    hits = np.zeros(size, dtype=np.int64)
+    for _ in range(draws):
+        hits += np.bincount(np.unique(poisson_points(size, p, rng)), minlength=size)
+    assert hits.size == size
+    for start, piece in zip(offsets.tolist(), sizes):
+        assert_rate(int(hits[start : start + piece].sum()), piece * draws, p)
+    assert_rate(int(hits[-1]), draws, p)  # the last entry is a piece of its own
+
+
 def test_uniform_below_is_uniform_including_the_redrawn_values():
     from wrappers.noise import uniform_below
 

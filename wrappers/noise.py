@@ -15,7 +15,10 @@ once, which is how both channel faces use every model.
 
 from __future__ import annotations
 
+import functools
 import inspect
+import itertools
+import math
 import numbers
 
 import numpy as np
@@ -88,8 +91,9 @@ def uniform_below(bound: int, size: int, rng: np.random.Generator) -> np.ndarray
     dtype = np.int64 if bound < 1 << 31 else np.uint64
     low_bits, shift, scale = dtype(0xFFFFFFFF), dtype(32), dtype(bound)
     product = uniform_below_raw(size, rng).astype(dtype) * scale
-    threshold = dtype((1 << 32) % bound)
-    if threshold:
+    threshold = (1 << 32) % bound
+    # the low 32 bits, cast, tell whether any draw must be redrawn (rarely: at most bound / 2**32 of them)
+    if threshold and (product.astype(np.uint32) < threshold).any():
         biased = np.flatnonzero((product & low_bits) < threshold)
         while biased.size:
             product[biased] = uniform_below_raw(biased.size, rng).astype(dtype) * scale
@@ -110,22 +114,52 @@ def poisson_points(size: int, p: float, rng: np.random.Generator, *more: float) 
     """The positions hit by a Poisson number of uniform points over ``size`` entries, such that each entry is hit
     (once or more) independently with probability exactly ``p`` in [0, 1).
 
-    The number of points has mean ``-size · log(1 - p)``; an entry is missed by every point with probability
-    ``exp(log(1 - p)) = 1 - p``, independently of every other entry (Poisson splitting). Positions may repeat. At
-    ``p = 0.1`` that is about 0.105 draws per entry instead of one per entry. With ``more`` probabilities it draws as
-    many independent processes (all counts first, then all positions in one draw) and returns their positions in a
-    list.
+    Each entry is missed by a Poisson process of rate ``-log(1 - p)`` per entry with probability ``1 - p``,
+    independently of every other entry (Poisson splitting), so the entries may be split into pieces that each get
+    their own Poisson count. The pieces are powers of two of at most 2**16 entries (:func:`power_of_two_pieces`),
+    so a point within a piece is the low bits of one uniform 16-bit draw, four to a raw 64-bit word: exact, with no
+    rejection. At ``p = 0.1`` that is about 0.105 draws of 16 bits per entry instead of a uniform per entry.
+    Positions may repeat. With ``more`` probabilities it draws as many independent processes (all counts first,
+    then all positions in one draw) and returns their positions in a list.
 
     Example:
         >>> hits = poisson_points(100_000, 0.1, np.random.default_rng(0))
         >>> round(np.unique(hits).size / 100_000, 2)
         0.1
     """
-    counts = [int(rng.poisson(-size * np.log1p(-q))) if q > 0.0 else 0 for q in (p, *more)]
-    points = uniform_below(size, sum(counts), rng) if sum(counts) else np.zeros(0, dtype=np.intp)
+    rates = [-math.log1p(-q) for q in (p, *more)]
+    sizes, offsets, low_bits = power_of_two_pieces(size, len(rates))
+    counts = [int(rng.poisson(rate * piece)) if rate else 0 for rate in rates for piece in sizes]
+    total = sum(counts)
+    draws = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total]
+    points = (draws & np.repeat(low_bits, counts)).astype(np.intp)
+    points += np.repeat(offsets, counts)
     if not more:
         return points
-    return np.split(points, np.cumsum(counts)[:-1])
+    ends = list(itertools.accumulate(sum(counts[i : i + len(sizes)]) for i in range(0, len(counts), len(sizes))))
+    return [points[start:end] for start, end in zip([0, *ends[:-1]], ends)]
+
+
+@functools.lru_cache(maxsize=64)
+def power_of_two_pieces(size: int, processes: int = 1) -> tuple[list[int], np.ndarray, np.ndarray]:
+    """``[0, size)`` cut into pieces whose sizes are powers of two of at most 2**16, largest first.
+
+    Returns:
+        ``(sizes, offsets, low_bits)``: the piece sizes, and read-only arrays of each piece's first entry (intp) and
+        of ``size - 1`` (uint16, the mask that turns a 16-bit draw into a point of the piece), both repeated
+        ``processes`` times, as :func:`poisson_points` lays out its processes' counts.
+
+    Example:
+        >>> sizes, offsets, low_bits = power_of_two_pieces(81_920)  # 1024 worlds, 2 agents, 40 bits
+        >>> sizes, offsets.tolist(), low_bits.tolist()
+        ([65536, 16384], [0, 65536], [65535, 16383])
+    """
+    full, rest = divmod(size, 1 << 16)
+    sizes = [1 << 16] * full + [1 << bit for bit in range(15, -1, -1) if rest >> bit & 1]
+    offsets = np.tile(np.cumsum([0, *sizes])[:-1], processes).astype(np.intp)
+    low_bits = np.tile(np.array(sizes) - 1, processes).astype(np.uint16)
+    offsets.flags.writeable = low_bits.flags.writeable = False
+    return sizes, offsets, low_bits
 
 
 def poisson_hits(mask: np.ndarray, p: float, rng: np.random.Generator) -> None:
@@ -324,17 +358,16 @@ class BitFlip(ChannelNoise):
         """:meth:`ChannelNoise.received_once`; in the sparse regime it writes only the flipped positions."""
         if not self._sparse:
             return super().received_once(bits, rng)
-        sent = bits.reshape(-1)
         received = bits.copy()
         flat = received.reshape(-1)
         if self.symmetric:
-            rarer = poisson_points(sent.size, self._rarer, rng)
+            rarer = poisson_points(flat.size, self._rarer, rng)
         else:
-            # rarer flips either kind of bit, extra only the kind with the larger probability
-            rarer, extra = poisson_points(sent.size, self._rarer, rng, self._extra)
-            extra_bits = sent[extra]
-            flat[extra] = extra_bits ^ (extra_bits == self._commoner_kind)
-        flat[rarer] = ~sent[rarer]
+            # rarer flips either kind of bit; extra flips only the commoner kind, so whatever it hits arrives as the
+            # other kind (a 0 hit becomes 1, a 1 stays 1 when 0s flip more): one value scattered, nothing gathered
+            rarer, extra = poisson_points(flat.size, self._rarer, rng, self._extra)
+            flat[extra] = not self._commoner_kind
+        flat[rarer] = ~bits.reshape(-1)[rarer]
         return received
 
     def __repr__(self) -> str:
