@@ -45,6 +45,7 @@ __all__ = [
     "StepResult",
     "apply_moves",
     "available_memory",
+    "cell_dtype",
     "check_cells",
     "check_memory",
     "check_obs_dtype",
@@ -65,6 +66,7 @@ __all__ = [
     "sender_index",
     "sequential_moves",
     "step_rewards",
+    "take_turns",
     "team_reward",
     "unmoved_codes",
     "validate_layout",
@@ -170,7 +172,7 @@ def apply_moves(
     targets = moves.reshape(-1).take(pos_t * NUM_ACTIONS + actions.T)
     if obstacles is not None:
         targets = np.where(np.take_along_axis(obstacles, targets.T, axis=1).T, pos_t, targets)
-    return np.ascontiguousarray(resolve_in_turn(targets, pos_t).T)
+    return np.ascontiguousarray(take_turns(targets, pos_t, cell_dtype(len(moves)))[0].T)
 
 
 def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -188,22 +190,54 @@ def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) ->
         >>> sequential_moves(move_table(3).reshape(-1), np.array([[0], [1]]), np.array([[2], [2]])).tolist()
         [[0], [2]]
     """
-    return resolve_in_turn(moves.take(pos * NUM_ACTIONS + actions), pos)
+    return take_turns(moves.take(pos * NUM_ACTIONS + actions), pos, cell_dtype(moves.size // NUM_ACTIONS))[0]
 
 
 def resolve_in_turn(targets: np.ndarray, pos: np.ndarray) -> np.ndarray:
     """The loop of :func:`sequential_moves`: each agent in turn goes to its (K, W) target cell unless an agent
     stands there (itself included, which is staying or a move off the grid).
 
+    Returns:
+        The new (K, W) int64 cells.
+
     Example:
         >>> resolve_in_turn(np.array([[1], [2]]), np.array([[0], [1]])).tolist()  # 0 waits for 1, which leaves after
         [[0], [2]]
     """
-    moved = np.array(pos, dtype=np.int64, order="C")
-    for i in range(moved.shape[0]):
-        target = targets[i]
-        np.putmask(moved[i], (moved != target).all(axis=0), target)
-    return moved
+    return take_turns(targets, pos)[0]
+
+
+def cell_dtype(num_cells: int) -> np.dtype:
+    """The smallest signed integer dtype of at least 16 bits that holds every cell index of ``num_cells`` cells.
+
+    Example:
+        >>> cell_dtype(100), cell_dtype(40000)
+        (dtype('int16'), dtype('int32'))
+    """
+    return np.result_type(np.int16, np.min_scalar_type(-int(num_cells)))
+
+
+def take_turns(targets: np.ndarray, pos: np.ndarray, dtype: Any = np.int64) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`resolve_in_turn`, also saying who moved: returns the new (K, W) int64 cells and a (K, W) array of
+    ``dtype``, 1 where the agent went to its target (a cell other than its own) and 0 where it stayed.
+
+    Written for the batched step, where numpy's per-call cost and the processor's branch predictor, not the
+    arithmetic, set the pace:
+
+    - cells are compared in ``dtype``, which must hold every cell; :func:`cell_dtype` gives int16 up to 181×181,
+      a quarter of int64's bytes;
+    - an agent's move is added as arithmetic, ``cell += (target - cell) * moved``, not written through a mask:
+      ``np.putmask`` and ``np.where`` branch on every element, and on the fresh random mask of every step half those
+      branches are mispredicted (the masked loop took twice its micro-benchmark time inside the step).
+    """
+    now = pos.astype(dtype)  # a C-contiguous copy, updated agent by agent
+    wanted = targets.astype(dtype, copy=False)
+    step = wanted - now
+    moved = np.empty(now.shape, dtype)
+    for i in range(now.shape[0]):
+        moved[i] = (now != wanted[i]).all(axis=0)
+        now[i] += step[i] * moved[i]
+    return now.astype(np.int64), moved
 
 
 def padded_cells(size: int) -> np.ndarray:
@@ -691,6 +725,7 @@ class GridWorld(ABC):
         """(B, size²) bool, True on the obstacle cells of each world."""
         self._obstacle_cells = np.zeros((b, self.num_obstacles), dtype=np.int64)
         self._cell_offset = np.arange(b) * n_cells  # a world's first entry in the flat obstacle map
+        self._cell_dtype = cell_dtype(n_cells)  # what the batched step compares cells in (see take_turns)
         self._plane_size = n_cells
         self._world_offset = np.arange(b)[:, None] * (k * self.num_planes * n_cells)
         self._observer_offset = (np.arange(k) * (self.num_planes * n_cells))[:, None]
@@ -905,9 +940,9 @@ class GridWorld(ABC):
             targets = self._move_flat.take(index_t)
             if self.num_obstacles:  # an obstacle blocks like the grid's edge: the target is the agent's own cell
                 targets = np.where(self._obstacles_flat.take(targets + self._cell_offset), prev_t, targets)
-            self._pos_t = pos_t = resolve_in_turn(targets, prev_t)
-            self.pos = pos_t.T
-            codes_t = self._unmoved_codes.take(index_t) + (pos_t != prev_t)
+            pos_t, moved_t = take_turns(targets, prev_t, self._cell_dtype)
+            self._pos_t, self.pos = pos_t, pos_t.T
+            codes_t = self._unmoved_codes.take(index_t) + moved_t
             terminated = (pos_t == self._goal_t).all(axis=0)
         rewards_t = self._reward_table.take(codes_t + self._goal_offset_t)
         self.steps = steps = self.steps + self._one
