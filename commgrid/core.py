@@ -38,6 +38,7 @@ __all__ = [
     "MOVES",
     "NUM_ACTIONS",
     "OBS_DTYPES",
+    "ONE_HOT_CHUNK",
     "REWARD_FIELDS",
     "GridWorld",
     "JointMoves",
@@ -57,6 +58,7 @@ __all__ = [
     "joint_table_entries",
     "make_world",
     "move_codes",
+    "move_one_hots",
     "move_table",
     "obstacle_map",
     "padded_cells",
@@ -627,6 +629,31 @@ def check_obs_dtype(obs_dtype: Any) -> np.dtype:
     if (isinstance(obs_dtype, type) and issubclass(obs_dtype, np.generic)) or isinstance(obs_dtype, np.dtype):
         obs_dtype = np.dtype(obs_dtype).name
     return np.dtype(check_choice("obs_dtype", obs_dtype, OBS_DTYPES))
+
+
+ONE_HOT_CHUNK = 4096
+"""Entries per chunk of :func:`move_one_hots`: a chunk's cache lines (~1.4 of 64 bytes per entry) fit the L2 cache."""
+
+
+def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> None:
+    """Move one-hot observation entries: clear the flat indices ``old``, then set the same-shaped ``new`` to 1.
+
+    An entry that stays (``old == new``) ends at 1. The two scatters go chunk by chunk (:data:`ONE_HOT_CHUNK`
+    entries), so that the set finds in the cache the lines the clear has just touched: an entry's old and new cells
+    mostly share a line, and over a large batch (N = 16384, 26 MB of observations) a clear of every entry evicted
+    them before the set, which then missed the cache a second time (the step was 10–15% slower). Below one chunk
+    this is the two scatters.
+
+    Example:
+        >>> obs = np.array([1.0, 0.0, 0.0, 1.0])
+        >>> move_one_hots(obs, np.array([0, 3]), np.array([1, 3]))
+        >>> obs.tolist()
+        [0.0, 1.0, 0.0, 1.0]
+    """
+    old, new = old.reshape(-1), new.reshape(-1)
+    for start in range(0, old.size, ONE_HOT_CHUNK):
+        obs_flat[old[start : start + ONE_HOT_CHUNK]] = 0
+        obs_flat[new[start : start + ONE_HOT_CHUNK]] = 1
 
 
 _REBUILT_ON_LOAD = (

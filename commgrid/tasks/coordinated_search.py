@@ -6,7 +6,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from commgrid.core import GridWorld, padded_cells, read_only, sender_index
+from commgrid.core import GridWorld, move_one_hots, padded_cells, read_only, sender_index
 from commgrid.parallel import GridParallelEnv
 from wrappers._checks import check_int
 
@@ -90,10 +90,10 @@ class CoordinatedSearchWorld(GridWorld):
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
         obs = self._obs_flat
-        obs[self._pos_obs_index] = 0
         cells = self.pos.reshape(-1).take(self._cells_gather)
-        self._pos_obs_index = index = self._pos_base + cells[0]
-        obs[index] = 1
+        old_index = self._pos_obs_index
+        self._pos_obs_index = self._pos_base + cells[0]
+        move_one_hots(obs, old_index, self._pos_obs_index)
         obs[self._goal_obs_index] = self._visible_values.take(self._goal_base - self._padded.take(cells[1]))
 
     def _single_world_state(self, world) -> None:

@@ -6,7 +6,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from commgrid.core import GridWorld, sender_index
+from commgrid.core import GridWorld, move_one_hots, sender_index
 from commgrid.parallel import GridParallelEnv
 
 
@@ -44,9 +44,9 @@ class HiddenGoalWorld(GridWorld):
         self._own_index_t[:, worlds] = self._own_base_t[:, worlds] + self.pos[worlds].T
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
-        self._obs_flat[self._own_index_t] = 0
-        self._own_index_t = own_index = self._own_base_t + (self.pos.T if self._pos_t is None else self._pos_t)
-        self._obs_flat[own_index] = 1
+        old_index = self._own_index_t
+        self._own_index_t = self._own_base_t + (self.pos.T if self._pos_t is None else self._pos_t)
+        move_one_hots(self._obs_flat, old_index, self._own_index_t)
 
     def _single_world_state(self, world) -> None:
         world.own_base = self._own_plane_base[0].tolist()
