@@ -102,7 +102,8 @@ class GridVectorEnv:
             raise ValueError(f"actions must have shape {expected}, got {actions.shape}")
         if actions.dtype.kind not in "iu":
             raise TypeError(f"actions must be integers, got dtype {actions.dtype}")
-        if actions.min() < 0 or actions.max() >= NUM_ACTIONS:
+        # one reduction instead of min and max: read as unsigned, a negative action is larger than any valid one
+        if actions.view(actions.dtype.str.replace("i", "u")).max() >= NUM_ACTIONS:
             raise ValueError(f"actions must be in [0, {NUM_ACTIONS}), got values in [{actions.min()}, {actions.max()}]")
         return actions
 
