@@ -210,13 +210,13 @@ def resolve_in_turn(targets: np.ndarray, pos: np.ndarray) -> np.ndarray:
 
 
 def cell_dtype(num_cells: int) -> np.dtype:
-    """The smallest signed integer dtype of at least 16 bits that holds every cell index of ``num_cells`` cells.
+    """The smallest signed integer dtype that holds every cell index of ``num_cells`` cells.
 
     Example:
-        >>> cell_dtype(100), cell_dtype(40000)
-        (dtype('int16'), dtype('int32'))
+        >>> cell_dtype(100), cell_dtype(1600), cell_dtype(40000)
+        (dtype('int8'), dtype('int16'), dtype('int32'))
     """
-    return np.result_type(np.int16, np.min_scalar_type(-int(num_cells)))
+    return np.min_scalar_type(-int(num_cells))
 
 
 def take_turns(targets: np.ndarray, pos: np.ndarray, dtype: Any = np.int64) -> tuple[np.ndarray, np.ndarray]:
@@ -226,8 +226,8 @@ def take_turns(targets: np.ndarray, pos: np.ndarray, dtype: Any = np.int64) -> t
     Written for the batched step, where numpy's per-call cost and the processor's branch predictor, not the
     arithmetic, set the pace:
 
-    - cells are compared in ``dtype``, which must hold every cell; :func:`cell_dtype` gives int16 up to 181×181,
-      a quarter of int64's bytes;
+    - cells are compared in ``dtype``, which must hold every cell: :func:`cell_dtype` gives int8 up to 11×11 and
+      int16 up to 181×181, an eighth or a quarter of int64's bytes;
     - an agent's move is added as arithmetic, ``cell += (target - cell) * moved``, not written through a mask:
       ``np.putmask`` and ``np.where`` branch on every element, and on the fresh random mask of every step half those
       branches are mispredicted (the masked loop took twice its micro-benchmark time inside the step).
