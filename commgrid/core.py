@@ -153,8 +153,8 @@ def apply_moves(
     """Move agents one at a time in agent order; a move off the grid, onto an obstacle or onto an occupied cell is
     blocked.
 
-    This is the one statement of the movement rule: :class:`GridWorld` calls it (through :func:`sequential_moves`),
-    or a table tabulated from it (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path
+    This is the one statement of the movement rule: :class:`GridWorld` steps by its loop (:func:`take_turns`) or by a
+    table tabulated from it (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path
     (:meth:`GridWorld.step_one`) is tested equal to it. Inputs are not validated.
 
     Args:
@@ -231,8 +231,13 @@ def take_turns(targets: np.ndarray, pos: np.ndarray, dtype: Any = np.int64) -> t
     - an agent's move is added as arithmetic, ``cell += (target - cell) * moved``, not written through a mask:
       ``np.putmask`` and ``np.where`` branch on every element, and on the fresh random mask of every step half those
       branches are mispredicted (the masked loop took twice its micro-benchmark time inside the step).
+
+    Example:
+        >>> cells, moved = take_turns(np.array([[1], [1]]), np.array([[0], [2]]), cell_dtype(9))
+        >>> cells.tolist(), moved.tolist()  # agent 1 finds cell 1 taken by agent 0, which went first
+        ([[1], [2]], [[1], [0]])
     """
-    now = pos.astype(dtype)  # a C-contiguous copy, updated agent by agent
+    now = np.array(pos, dtype=dtype, order="C")  # a copy, updated agent by agent
     wanted = targets.astype(dtype, copy=False)
     step = wanted - now
     moved = np.empty(now.shape, dtype)

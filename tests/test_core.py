@@ -190,6 +190,44 @@ def test_apply_moves_is_the_sequential_rule(size, num_agents):
     np.testing.assert_array_equal(apply_moves(move_table(size), pos, actions), expected)
 
 
+@pytest.mark.parametrize(("size", "num_agents"), [(3, 4), (10, 3), (12, 8), (40, 8), (200, 3)])
+def test_take_turns_in_the_compact_dtype_is_the_rule_and_says_who_moved(size, num_agents):
+    from commgrid.core import cell_dtype, take_turns
+
+    rng = np.random.default_rng(size)
+    pos = np.stack([rng.choice(size * size, num_agents, replace=False) for _ in range(500)])
+    actions = rng.integers(0, 5, pos.shape)
+    expected = [naive_moves(size, p, a) for p, a in zip(pos.tolist(), actions.tolist())]
+    targets = move_table(size)[pos, actions].T
+    dtype = cell_dtype(size * size)
+    assert np.dtype(dtype).itemsize < 8
+    cells, moved = take_turns(targets, pos.T, dtype)
+    assert cells.dtype == np.int64
+    np.testing.assert_array_equal(cells.T, expected)
+    np.testing.assert_array_equal(moved.astype(bool), cells != pos.T)
+    np.testing.assert_array_equal(take_turns(targets, pos.T)[0], cells)  # int64 throughout
+
+
+def test_cell_dtype_holds_every_cell():
+    from commgrid.core import cell_dtype
+
+    for cells in (4, 100, 128, 129, 1600, 32768, 32769, 40000):
+        assert np.iinfo(cell_dtype(cells)).max >= cells - 1
+    assert cell_dtype(128) == np.int8 and cell_dtype(129) == np.int16
+
+
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+def test_one_hot_writes_in_chunks_keep_the_planes(world_class, monkeypatch):
+    from commgrid import core
+
+    reference = run(world_class(16, size=5, num_agents=3, max_cycles=12), 60, seed=4)
+    monkeypatch.setattr(core, "ONE_HOT_CHUNK", 7)  # many chunks, one ending inside a world's entries
+    chunked_world = world_class(16, size=5, num_agents=3, max_cycles=12)
+    for mine, theirs in zip(reference, run(chunked_world, 60, seed=4), strict=True):
+        np.testing.assert_array_equal(mine[1], theirs[1])
+    np.testing.assert_array_equal(chunked_world.observations(np.arange(16)), chunked_world.obs)
+
+
 @pytest.mark.parametrize(("cells", "count"), [(100, 4), (9, 4), (1600, 16)])
 def test_distinct_cells_are_uniform_over_distinct_tuples(cells, count):
     from commgrid.core import distinct_cells
