@@ -643,11 +643,14 @@ ONE_HOT_CHUNK = 4096
 def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> None:
     """Move one-hot observation entries: clear the flat indices ``old``, then set the same-shaped ``new`` to 1.
 
-    An entry that stays (``old == new``) ends at 1. The two scatters go chunk by chunk (:data:`ONE_HOT_CHUNK`
-    entries), so that the set finds in the cache the lines the clear has just touched: an entry's old and new cells
-    mostly share a line, and over a large batch (N = 16384, 26 MB of observations) a clear of every entry evicted
-    them before the set, which then missed the cache a second time (the step was 10–15% slower). Below one chunk
-    this is the two scatters.
+    An entry that stays (``old == new``) ends at 1. Beyond one chunk (:data:`ONE_HOT_CHUNK` entries) the writes
+    miss the cache, so:
+
+    - only the entries that move are written (finding them costs two passes over the indices, more than the writes
+      they save while these hit the cache; beyond, the N = 16384 and K = 8 steps ran 7–11% faster);
+    - the two scatters go chunk by chunk, so that the set finds in the cache the lines the clear has just touched (an
+      entry's old and new cells mostly share a line): at N = 16384 a clear of every entry evicted them before the set,
+      which missed a second time (the step was 10–15% slower).
 
     Example:
         >>> obs = np.array([1.0, 0.0, 0.0, 1.0])
@@ -656,6 +659,9 @@ def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> Non
         [0.0, 1.0, 0.0, 1.0]
     """
     old, new = old.reshape(-1), new.reshape(-1)
+    if old.size > ONE_HOT_CHUNK:
+        moving = np.flatnonzero(old != new)
+        old, new = old.take(moving), new.take(moving)
     for start in range(0, old.size, ONE_HOT_CHUNK):
         obs_flat[old[start : start + ONE_HOT_CHUNK]] = 0
         obs_flat[new[start : start + ONE_HOT_CHUNK]] = 1
