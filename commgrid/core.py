@@ -637,7 +637,7 @@ def check_obs_dtype(obs_dtype: Any) -> np.dtype:
 
 
 ONE_HOT_CHUNK = 4096
-"""Entries per chunk of :func:`move_one_hots`: a chunk's cache lines (~1.4 of 64 bytes per entry) fit the L2 cache."""
+"""Entries per chunk of :func:`move_one_hots`: a chunk's cache lines (~1.4 per entry, ~370 KB) fit the L2 cache."""
 
 
 def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> None:
@@ -763,7 +763,6 @@ class GridWorld(ABC):
         """(B, size²) bool, True on the obstacle cells of each world."""
         self._obstacle_cells = np.zeros((b, self.num_obstacles), dtype=np.int64)
         self._cell_offset = np.arange(b) * n_cells  # a world's first entry in the flat obstacle map
-        self._cell_dtype = cell_dtype(n_cells)  # what the batched step compares cells in (see take_turns)
         self._plane_size = n_cells
         self._world_offset = np.arange(b)[:, None] * (k * self.num_planes * n_cells)
         self._observer_offset = (np.arange(k) * (self.num_planes * n_cells))[:, None]
@@ -805,6 +804,7 @@ class GridWorld(ABC):
         self._move_flat = self.move_table.reshape(-1)
         self._code_base = padded_cells(self.size) * _CODES_PER_CELL  # the move code of staying, unmoved
         self._unmoved_codes = unmoved_codes(self.size)
+        self._cell_dtype = cell_dtype(self.size**2)  # what the batched step compares cells in (see take_turns)
 
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array, and the tables are shared and
