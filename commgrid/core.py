@@ -658,13 +658,16 @@ def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> Non
         >>> obs.tolist()
         [0.0, 1.0, 0.0, 1.0]
     """
-    old, new = old.reshape(-1), new.reshape(-1)
+    chunks = ((old, new),)  # one chunk as given: the common case pays no reshaping or slicing
     if old.size > ONE_HOT_CHUNK:
+        old, new = old.reshape(-1), new.reshape(-1)
         moving = np.flatnonzero(old != new)
         old, new = old.take(moving), new.take(moving)
-    for start in range(0, old.size, ONE_HOT_CHUNK):
-        obs_flat[old[start : start + ONE_HOT_CHUNK]] = 0
-        obs_flat[new[start : start + ONE_HOT_CHUNK]] = 1
+        chunks = [(old[start : start + ONE_HOT_CHUNK], new[start : start + ONE_HOT_CHUNK])
+                  for start in range(0, old.size, ONE_HOT_CHUNK)]
+    for old_chunk, new_chunk in chunks:
+        obs_flat[old_chunk] = 0
+        obs_flat[new_chunk] = 1
 
 
 _REBUILT_ON_LOAD = (
