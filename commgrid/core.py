@@ -196,8 +196,8 @@ def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) ->
 
 
 def resolve_in_turn(targets: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """The loop of :func:`sequential_moves`: each agent in turn goes to its (K, W) target cell unless an agent
-    stands there (itself included, which is staying or a move off the grid).
+    """The loop of :func:`sequential_moves` (:func:`take_turns`, in int64): each agent in turn goes to its (K, W)
+    target cell unless an agent stands there (itself included, which is staying or a move off the grid).
 
     Returns:
         The new (K, W) int64 cells.
