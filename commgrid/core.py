@@ -38,6 +38,7 @@ __all__ = [
     "MOVES",
     "NUM_ACTIONS",
     "OBS_DTYPES",
+    "ONE_HOT_CHUNK",
     "REWARD_FIELDS",
     "GridWorld",
     "JointMoves",
@@ -45,6 +46,7 @@ __all__ = [
     "StepResult",
     "apply_moves",
     "available_memory",
+    "cell_dtype",
     "check_cells",
     "check_memory",
     "check_obs_dtype",
@@ -56,6 +58,7 @@ __all__ = [
     "joint_table_entries",
     "make_world",
     "move_codes",
+    "move_one_hots",
     "move_table",
     "obstacle_map",
     "padded_cells",
@@ -65,6 +68,7 @@ __all__ = [
     "sender_index",
     "sequential_moves",
     "step_rewards",
+    "take_turns",
     "team_reward",
     "unmoved_codes",
     "validate_layout",
@@ -149,8 +153,8 @@ def apply_moves(
     """Move agents one at a time in agent order; a move off the grid, onto an obstacle or onto an occupied cell is
     blocked.
 
-    This is the one statement of the movement rule: :class:`GridWorld` calls it (through :func:`sequential_moves`),
-    or a table tabulated from it (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path
+    This is the one statement of the movement rule: :class:`GridWorld` steps by its loop (:func:`take_turns`) or by a
+    table tabulated from it (:func:`joint_moves`), and the oracle simulates with it; the single-world fast path
     (:meth:`GridWorld.step_one`) is tested equal to it. Inputs are not validated.
 
     Args:
@@ -170,7 +174,7 @@ def apply_moves(
     targets = moves.reshape(-1).take(pos_t * NUM_ACTIONS + actions.T)
     if obstacles is not None:
         targets = np.where(np.take_along_axis(obstacles, targets.T, axis=1).T, pos_t, targets)
-    return np.ascontiguousarray(resolve_in_turn(targets, pos_t).T)
+    return np.ascontiguousarray(take_turns(targets, pos_t, cell_dtype(len(moves)))[0].T)
 
 
 def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -188,22 +192,59 @@ def sequential_moves(moves: np.ndarray, pos: np.ndarray, actions: np.ndarray) ->
         >>> sequential_moves(move_table(3).reshape(-1), np.array([[0], [1]]), np.array([[2], [2]])).tolist()
         [[0], [2]]
     """
-    return resolve_in_turn(moves.take(pos * NUM_ACTIONS + actions), pos)
+    return take_turns(moves.take(pos * NUM_ACTIONS + actions), pos, cell_dtype(moves.size // NUM_ACTIONS))[0]
 
 
 def resolve_in_turn(targets: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    """The loop of :func:`sequential_moves`: each agent in turn goes to its (K, W) target cell unless an agent
-    stands there (itself included, which is staying or a move off the grid).
+    """The loop of :func:`sequential_moves` (:func:`take_turns`, in int64): each agent in turn goes to its (K, W)
+    target cell unless an agent stands there (itself included, which is staying or a move off the grid).
+
+    Returns:
+        The new (K, W) int64 cells.
 
     Example:
         >>> resolve_in_turn(np.array([[1], [2]]), np.array([[0], [1]])).tolist()  # 0 waits for 1, which leaves after
         [[0], [2]]
     """
-    moved = np.array(pos, dtype=np.int64, order="C")
-    for i in range(moved.shape[0]):
-        target = targets[i]
-        np.putmask(moved[i], (moved != target).all(axis=0), target)
-    return moved
+    return take_turns(targets, pos)[0]
+
+
+def cell_dtype(num_cells: int) -> np.dtype:
+    """The smallest signed integer dtype that holds every cell index of ``num_cells`` cells.
+
+    Example:
+        >>> cell_dtype(100), cell_dtype(1600), cell_dtype(40000)
+        (dtype('int8'), dtype('int16'), dtype('int32'))
+    """
+    return np.min_scalar_type(-int(num_cells))
+
+
+def take_turns(targets: np.ndarray, pos: np.ndarray, dtype: Any = np.int64) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`resolve_in_turn`, also saying who moved: returns the new (K, W) int64 cells and a (K, W) array of
+    ``dtype``, 1 where the agent went to its target (a cell other than its own) and 0 where it stayed.
+
+    Written for the batched step, where numpy's per-call cost and the processor's branch predictor, not the
+    arithmetic, set the pace:
+
+    - cells are compared in ``dtype``, which must hold every cell: :func:`cell_dtype` gives int8 up to 11×11 and
+      int16 up to 181×181, an eighth or a quarter of int64's bytes;
+    - an agent's move is added as arithmetic, ``cell += (target - cell) * moved``, not written through a mask:
+      ``np.putmask`` and ``np.where`` branch on every element, and on the fresh random mask of every step half those
+      branches are mispredicted (the masked loop took twice its micro-benchmark time inside the step).
+
+    Example:
+        >>> cells, moved = take_turns(np.array([[1], [1]]), np.array([[0], [2]]), cell_dtype(9))
+        >>> cells.tolist(), moved.tolist()  # agent 1 finds cell 1 taken by agent 0, which went first
+        ([[1], [2]], [[1], [0]])
+    """
+    now = np.array(pos, dtype=dtype, order="C")  # a copy, updated agent by agent
+    wanted = targets.astype(dtype, copy=False)
+    step = wanted - now
+    moved = np.empty(now.shape, dtype)
+    for i in range(now.shape[0]):
+        moved[i] = (now != wanted[i]).all(axis=0)
+        now[i] += step[i] * moved[i]
+    return now.astype(np.int64), moved
 
 
 def padded_cells(size: int) -> np.ndarray:
@@ -595,6 +636,40 @@ def check_obs_dtype(obs_dtype: Any) -> np.dtype:
     return np.dtype(check_choice("obs_dtype", obs_dtype, OBS_DTYPES))
 
 
+ONE_HOT_CHUNK = 4096
+"""Entries per chunk of :func:`move_one_hots`: a chunk's cache lines (~1.4 per entry, ~370 KB) fit the L2 cache."""
+
+
+def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> None:
+    """Move one-hot observation entries: clear the flat indices ``old``, then set the same-shaped ``new`` to 1.
+
+    An entry that stays (``old == new``) ends at 1. Beyond one chunk (:data:`ONE_HOT_CHUNK` entries) the writes
+    miss the cache, so:
+
+    - only the entries that move are written (finding them costs two passes over the indices, more than the writes
+      they save while these hit the cache; beyond, the N = 16384 and K = 8 steps ran 7–11% faster);
+    - the two scatters go chunk by chunk, so that the set finds in the cache the lines the clear has just touched (an
+      entry's old and new cells mostly share a line): at N = 16384 a clear of every entry evicted them before the set,
+      which missed a second time (the step was 10–15% slower).
+
+    Example:
+        >>> obs = np.array([1.0, 0.0, 0.0, 1.0])
+        >>> move_one_hots(obs, np.array([0, 3]), np.array([1, 3]))
+        >>> obs.tolist()
+        [0.0, 1.0, 0.0, 1.0]
+    """
+    chunks = ((old, new),)  # one chunk as given: the common case pays no reshaping or slicing
+    if old.size > ONE_HOT_CHUNK:
+        old, new = old.reshape(-1), new.reshape(-1)
+        moving = np.flatnonzero(old != new)
+        old, new = old.take(moving), new.take(moving)
+        chunks = [(old[start : start + ONE_HOT_CHUNK], new[start : start + ONE_HOT_CHUNK])
+                  for start in range(0, old.size, ONE_HOT_CHUNK)]
+    for old_chunk, new_chunk in chunks:
+        obs_flat[old_chunk] = 0
+        obs_flat[new_chunk] = 1
+
+
 _REBUILT_ON_LOAD = (
     "_obs_flat", "_obstacles_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base",
     "_unmoved_codes",
@@ -732,6 +807,7 @@ class GridWorld(ABC):
         self._move_flat = self.move_table.reshape(-1)
         self._code_base = padded_cells(self.size) * _CODES_PER_CELL  # the move code of staying, unmoved
         self._unmoved_codes = unmoved_codes(self.size)
+        self._cell_dtype = cell_dtype(self.size**2)  # what the batched step compares cells in (see take_turns)
 
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array, and the tables are shared and
@@ -905,9 +981,9 @@ class GridWorld(ABC):
             targets = self._move_flat.take(index_t)
             if self.num_obstacles:  # an obstacle blocks like the grid's edge: the target is the agent's own cell
                 targets = np.where(self._obstacles_flat.take(targets + self._cell_offset), prev_t, targets)
-            self._pos_t = pos_t = resolve_in_turn(targets, prev_t)
-            self.pos = pos_t.T
-            codes_t = self._unmoved_codes.take(index_t) + (pos_t != prev_t)
+            pos_t, moved_t = take_turns(targets, prev_t, self._cell_dtype)
+            self._pos_t, self.pos = pos_t, pos_t.T
+            codes_t = self._unmoved_codes.take(index_t) + moved_t
             terminated = (pos_t == self._goal_t).all(axis=0)
         rewards_t = self._reward_table.take(codes_t + self._goal_offset_t)
         self.steps = steps = self.steps + self._one
