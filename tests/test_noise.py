@@ -407,14 +407,14 @@ def test_poisson_points_cover_every_power_of_two_piece_at_rate_p():
     from wrappers.noise import poisson_points, power_of_two_pieces
 
     size, draws, p = 65_536 + 16_384 + 4 + 1, 400, 0.1
-    sizes, offsets, _ = power_of_two_pieces(size)
-    assert sizes == [65_536, 16_384, 4, 1] and offsets.tolist() == [0, 65_536, 81_920, 81_924]
+    pieces = power_of_two_pieces(size)
+    assert pieces == ((0, 65_536), (65_536, 16_384), (81_920, 4), (81_924, 1))
     rng = np.random.default_rng(13)
     hits = np.zeros(size, dtype=np.int64)
     for _ in range(draws):
         hits += np.bincount(np.unique(poisson_points(size, p, rng)), minlength=size)
     assert hits.size == size
-    for start, piece in zip(offsets.tolist(), sizes):
+    for start, piece in pieces:
         assert_rate(int(hits[start : start + piece].sum()), piece * draws, p)
     assert_rate(int(hits[-1]), draws, p)  # the last entry is a piece of its own
 
@@ -451,6 +451,24 @@ def test_received_once_equals_the_flip_masks_delivery(noise):
         expected = received_bits(bits, if_zero[0], (if_zero == if_one)[0])
         np.testing.assert_array_equal(noise.received_once(bits, fast_rng), expected)
     assert fast_rng.random() == masks_rng.random()  # the same draws were made
+
+
+@pytest.mark.parametrize(
+    "noise",
+    [BitFlip(0.1, 0.05), BitFlip(0.02), BitFlip(0.3, 0.2), MessageDrop(0.2), MessageDrop(0.1) | BitFlip(0.02, 0.01),
+     DrawnAhead(BitFlip(0.1, 0.05)), DrawnAhead(BitFlip(0.1), block_bits=64)],
+    ids=repr,
+)
+def test_overwrite_delivers_the_same_bits_in_place_and_otherwise_leaves_the_input(noise):
+    bits = random_bits((300, 3, 2, 40), seed=6)
+    kept = bits.copy()
+    for _ in range(3):
+        scratch = bits.copy()
+        in_place = noise(scratch, np.random.default_rng(7), overwrite=True)
+        np.testing.assert_array_equal(in_place, noise(bits, np.random.default_rng(7)))
+        np.testing.assert_array_equal(bits, kept)  # without overwrite the sent bits are never touched
+        if noise.memoryless:
+            assert in_place is scratch or np.shares_memory(in_place, scratch)
 
 
 @pytest.mark.parametrize("p01, p10", [(0.1, 0.05), (0.02, 0.01), (0.25, 0.25)])

@@ -128,38 +128,38 @@ def poisson_points(size: int, p: float, rng: np.random.Generator, *more: float) 
         0.1
     """
     rates = [-math.log1p(-q) for q in (p, *more)]
-    sizes, offsets, low_bits = power_of_two_pieces(size, len(rates))
-    counts = [int(rng.poisson(rate * piece)) if rate else 0 for rate in rates for piece in sizes]
+    pieces = power_of_two_pieces(size)
+    counts = [int(rng.poisson(rate * piece)) if rate else 0 for rate in rates for _, piece in pieces]
     total = sum(counts)
     draws = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total]
-    points = (draws & np.repeat(low_bits, counts)).astype(np.intp)
-    points += np.repeat(offsets, counts)
+    points = np.empty(total, dtype=np.intp)
+    start = 0
+    for count, (offset, piece) in zip(counts, pieces * len(rates)):  # one slice per process and piece
+        hits = points[start : start + count]
+        np.bitwise_and(draws[start : start + count], piece - 1, out=hits, casting="unsafe")  # widened as written
+        if offset:
+            hits += offset
+        start += count
     if not more:
         return points
-    ends = list(itertools.accumulate(sum(counts[i : i + len(sizes)]) for i in range(0, len(counts), len(sizes))))
+    ends = list(itertools.accumulate(sum(counts[i : i + len(pieces)]) for i in range(0, len(counts), len(pieces))))
     return [points[start:end] for start, end in zip([0, *ends[:-1]], ends)]
 
 
 @functools.lru_cache(maxsize=64)
-def power_of_two_pieces(size: int, processes: int = 1) -> tuple[list[int], np.ndarray, np.ndarray]:
+def power_of_two_pieces(size: int) -> tuple[tuple[int, int], ...]:
     """``[0, size)`` cut into pieces whose sizes are powers of two of at most 2**16, largest first.
 
     Returns:
-        ``(sizes, offsets, low_bits)``: the piece sizes, and read-only arrays of each piece's first entry (intp) and
-        of ``size - 1`` (uint16, the mask that turns a 16-bit draw into a point of the piece), both repeated
-        ``processes`` times, as :func:`poisson_points` lays out its processes' counts.
+        ``(offset, piece size)`` of each piece: its first entry and its number of entries.
 
     Example:
-        >>> sizes, offsets, low_bits = power_of_two_pieces(81_920)  # 1024 worlds, 2 agents, 40 bits
-        >>> sizes, offsets.tolist(), low_bits.tolist()
-        ([65536, 16384], [0, 65536], [65535, 16383])
+        >>> power_of_two_pieces(81_920)  # 1024 worlds, 2 agents, 40 bits
+        ((0, 65536), (65536, 16384))
     """
     full, rest = divmod(size, 1 << 16)
     sizes = [1 << 16] * full + [1 << bit for bit in range(15, -1, -1) if rest >> bit & 1]
-    offsets = np.tile(np.cumsum([0, *sizes])[:-1], processes).astype(np.intp)
-    low_bits = np.tile(np.array(sizes) - 1, processes).astype(np.uint16)
-    offsets.flags.writeable = low_bits.flags.writeable = False
-    return sizes, offsets, low_bits
+    return tuple(zip(itertools.accumulate([0, *sizes[:-1]]), sizes)) if sizes else ()
 
 
 def poisson_hits(mask: np.ndarray, p: float, rng: np.random.Generator) -> None:
@@ -215,16 +215,20 @@ class ChannelNoise:
             >>> BitFlip(0.1).reset(np.random.default_rng(0), (4, 2, 1))
         """
 
-    def __call__(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None) -> np.ndarray:
+    def __call__(
+        self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None, *, overwrite: bool = False
+    ) -> np.ndarray:
         """Corrupt one message per link.
 
         Args:
             bits: bool array ``(*link_shape, B)``.
             rng: generator to draw the corruption from.
             distance: ``link_shape`` array of sender-receiver distances (only for distance-dependent models).
+            overwrite: whether the result may be written into ``bits`` (a scratch array of the caller's, such as
+                the routed copy :func:`wrappers.routing.deliver` makes): a memoryless model then skips a copy.
 
         Returns:
-            New bool array shaped like ``bits``.
+            Bool array shaped like ``bits``: a new one, or ``bits`` itself when ``overwrite`` allowed it.
 
         Raises:
             TypeError: if ``bits`` is not a bool numpy array.
@@ -236,7 +240,7 @@ class ChannelNoise:
         _check_bits(bits)
         if self.memoryless:
             if_zero, if_one = self.flip_masks(bits.shape, rng)
-            return received_bits(bits, if_zero, if_zero == if_one)
+            return received_bits(bits, if_zero, if_zero == if_one, out=bits if overwrite else None)
         return self._corrupt(bits, rng, distance)
 
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -260,18 +264,19 @@ class ChannelNoise:
         """
         raise NotImplementedError(f"{self!r} is not memoryless: it corrupts through _corrupt, not flip masks")
 
-    def received_once(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def received_once(self, bits: np.ndarray, rng: np.random.Generator, *, overwrite: bool = False) -> np.ndarray:
         """What a memoryless model delivers for ``bits`` with the masks of ``flip_masks((1, *bits.shape), rng)``.
 
         The same draws in the same order, so the same bits arrive; a model may override it with a cheaper way to the
-        same result (:class:`BitFlip` writes only the flipped positions). ``bits`` are not checked.
+        same result (:class:`BitFlip` writes only the flipped positions). ``bits`` are not checked; with
+        ``overwrite`` the result may be written into them (see :meth:`__call__`).
 
         Example:
             >>> BitFlip(1.0).received_once(np.array([True, False]), np.random.default_rng(0)).tolist()
             [False, True]
         """
         if_zero, if_one = self.flip_masks((1, *bits.shape), rng)
-        return received_bits(bits, if_zero[0], (if_zero == if_one)[0])
+        return received_bits(bits, if_zero[0], (if_zero == if_one)[0], out=bits if overwrite else None)
 
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
         raise NotImplementedError
@@ -282,18 +287,22 @@ class ChannelNoise:
         return Compose(self, other)
 
 
-def received_bits(bits: np.ndarray, if_zero: np.ndarray, informative: np.ndarray) -> np.ndarray:
+def received_bits(
+    bits: np.ndarray, if_zero: np.ndarray, informative: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
     """What arrives for sent ``bits`` under flip masks ``if_zero`` and ``if_one``: ``if_zero ^ (bits & informative)``.
 
     ``informative = if_zero == if_one`` is True where a sent 0 and a sent 1 arrive differently, so the received bit
-    still depends on the sent one. Two operations, where ``np.where`` is several times slower on large arrays.
+    still depends on the sent one. Two operations, where ``np.where`` is several times slower on large arrays;
+    ``out`` (which may be ``bits``) receives the result instead of a new array.
 
     Example:
         >>> bits = np.array([False, True])  # both flip: if_zero = if_one = True, so informative = True
         >>> received_bits(bits, np.array([True, True]), np.array([True, True])).tolist()
         [True, False]
     """
-    return if_zero ^ (bits & informative)
+    received = np.bitwise_and(bits, informative, out=out)
+    return np.bitwise_xor(received, if_zero, out=received)
 
 
 class BitFlip(ChannelNoise):
@@ -354,20 +363,23 @@ class BitFlip(ChannelNoise):
         commoner.reshape(-1)[extra_points] = True
         return (commoner, rarer) if self.p01 > self.p10 else (rarer, commoner)
 
-    def received_once(self, bits: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def received_once(self, bits: np.ndarray, rng: np.random.Generator, *, overwrite: bool = False) -> np.ndarray:
         """:meth:`ChannelNoise.received_once`; in the sparse regime it writes only the flipped positions."""
         if not self._sparse:
-            return super().received_once(bits, rng)
-        received = bits.copy()
+            return super().received_once(bits, rng, overwrite=overwrite)
+        received = bits if overwrite else bits.copy()
         flat = received.reshape(-1)
         if self.symmetric:
             rarer = poisson_points(flat.size, self._rarer, rng)
-        else:
-            # rarer flips either kind of bit; extra flips only the commoner kind, so whatever it hits arrives as the
-            # other kind (a 0 hit becomes 1, a 1 stays 1 when 0s flip more): one value scattered, nothing gathered
-            rarer, extra = poisson_points(flat.size, self._rarer, rng, self._extra)
-            flat[extra] = not self._commoner_kind
-        flat[rarer] = ~bits.reshape(-1)[rarer]
+            flat[rarer] = ~flat[rarer]  # a position drawn twice reads the sent bit both times: it flips once
+            return received
+        # rarer flips either kind of bit; extra flips only the commoner kind, so whatever it hits arrives as the other
+        # kind (a 0 hit becomes 1, a 1 stays 1 when 0s flip more): one value scattered, nothing gathered. The rarer
+        # flips are read before extra writes, so a position both hit arrives flipped either way.
+        rarer, extra = poisson_points(flat.size, self._rarer, rng, self._extra)
+        flipped = ~flat[rarer]
+        flat[extra] = not self._commoner_kind
+        flat[rarer] = flipped
         return received
 
     def __repr__(self) -> str:
@@ -704,10 +716,12 @@ class DrawnAhead(ChannelNoise):
         if_zero = self._if_zero[index]
         return if_zero, if_zero == self._informative[index]
 
-    def __call__(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None) -> np.ndarray:
+    def __call__(
+        self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None, *, overwrite: bool = False
+    ) -> np.ndarray:
         """Corrupt one message per link with the next call's masks; see :meth:`ChannelNoise.__call__`."""
         if not self.memoryless:
-            return super().__call__(bits, rng, distance)
+            return super().__call__(bits, rng, distance, overwrite=overwrite)
         index = self._next
         # the block was drawn for bits of this shape, checked then; every call still checks type and dtype
         if (
@@ -720,7 +734,7 @@ class DrawnAhead(ChannelNoise):
             _check_bits(bits)
             if bits.size * 2 > self.block_bits:  # a block of one call: the model delivers it with the same draws
                 self._shape, self._rng, self._calls, self._next = bits.shape, rng, 0, 0
-                return self.model.received_once(bits, rng)
+                return self.model.received_once(bits, rng, overwrite=overwrite)
             index = self._draw_block(bits.shape, rng)
         self._next = index + 1
         return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this per-step path

@@ -307,7 +307,7 @@ def deliver(
     clean = _routed(sent).reshape(*leading, num_agents, (num_agents - 1) * bits)
     if noise is None and sender_active is None:
         return clean
-    return corrupt(clean, bits, noise, rng, distance, sender_active)
+    return corrupt(clean, bits, noise, rng, distance, sender_active, overwrite=True)  # clean is our own copy
 
 
 def corrupt(
@@ -317,6 +317,8 @@ def corrupt(
     rng: np.random.Generator | None,
     distance: np.ndarray | None = None,
     sender_active: np.ndarray | None = None,
+    *,
+    overwrite: bool = False,
 ) -> np.ndarray:
     """The second half of :func:`deliver`: pass noise-free deliveries through the noise and silence inactive senders.
 
@@ -324,9 +326,10 @@ def corrupt(
         delivered: bool ``(N, K, (K-1)*B)``, what :func:`deliver` returns without noise.
         message_bits: B.
         noise, rng, distance, sender_active: as for :func:`deliver`.
+        overwrite: whether the result may be written into ``delivered`` (as :func:`deliver` does with its own copy).
 
     Returns:
-        A new bool array shaped like ``delivered``.
+        A bool array shaped like ``delivered``: a new one unless ``overwrite``.
 
     Example:
         >>> from wrappers.noise import BitFlip
@@ -335,7 +338,7 @@ def corrupt(
         [[1, 1], [0, 1]]
     """
     links = unflatten_links(delivered, message_bits)
-    return corrupt_links(links, noise, rng, distance, sender_active).reshape(delivered.shape)
+    return corrupt_links(links, noise, rng, distance, sender_active, overwrite=overwrite).reshape(delivered.shape)
 
 
 def corrupt_links(
@@ -344,15 +347,19 @@ def corrupt_links(
     rng: np.random.Generator | None,
     distance: np.ndarray | None = None,
     sender_active: np.ndarray | None = None,
+    *,
+    overwrite: bool = False,
 ) -> np.ndarray:
     """:func:`corrupt` on links: pass noise-free links through the noise, then silence the inactive senders' links.
 
     Args:
         links: bool ``(N, K, K-1, B)`` (any leading dims), as :func:`route` returns them.
         noise, rng, distance, sender_active: as for :func:`deliver`.
+        overwrite: whether the result may be written into ``links`` (a copy the caller made for it), which saves a
+            copy of every bit.
 
     Returns:
-        A new bool array shaped like ``links``: what every receiver gets on every link.
+        A bool array shaped like ``links``, what every receiver gets on every link: a new one unless ``overwrite``.
 
     Raises:
         TypeError: if ``noise`` is given without a generator.
@@ -365,11 +372,11 @@ def corrupt_links(
         [[[False, False]], [[False, True]]]
     """
     if noise is None:
-        received = links.copy()
+        received = links if overwrite else links.copy()
     else:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator when noise is given, got {rng!r}")
-        received = noise(links, rng, distance)
+        received = noise(links, rng, distance, overwrite=overwrite)
     if sender_active is not None:
         sender_active = np.asarray(sender_active, dtype=bool)
         if sender_active.shape != links.shape[:-2]:
