@@ -142,8 +142,8 @@ def poisson_points(size: int, p: float, rng: np.random.Generator, *more: float) 
         start += count
     if not more:
         return points
-    ends = list(itertools.accumulate(sum(counts[i : i + len(pieces)]) for i in range(0, len(counts), len(pieces))))
-    return [points[start:end] for start, end in zip([0, *ends[:-1]], ends)]
+    per_process = [sum(counts[i : i + len(pieces)]) for i in range(0, len(counts), len(pieces))]
+    return [points[end - count : end] for count, end in zip(per_process, itertools.accumulate(per_process))]
 
 
 @functools.lru_cache(maxsize=64)
