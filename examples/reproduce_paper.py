@@ -74,7 +74,7 @@ SEARCH = "commgrid/CoordinatedSearch{}-v0"
 # chosen by measurement (README "Choosing the figure runs' configuration"): path-finding solves fastest with a GRU
 # actor, 64 worlds, lr 2e-3 and the original code's decay; search gets rollouts long enough to carry memory and talk
 PATH_CONFIG = {"n_envs": 64, "n_steps": 8, "recurrent": True, "learning_rate": 2e-3, "lr_decay": 5e-5}
-SEARCH_CONFIG = {"n_envs": 32, "n_steps": 32, "recurrent": True, "learning_rate": 2e-3, "lr_decay": 5e-5}
+SEARCH_CONFIG = {"n_envs": 128, "n_steps": 32, "recurrent": True, "learning_rate": 2e-3, "lr_decay": 5e-5}
 RCL_STOP = StopWhenFlat(min_episodes=100_000, window=50_000)
 
 
