@@ -236,9 +236,12 @@ class RunRecord:
 
 
 def collect(args: Args, figure: int, method: Method) -> list[RunRecord]:
-    """The runs of one curve on disk (every seed of ``args.seeds``) that have at least a curve."""
+    """The runs of one curve on disk that have at least a curve: every seed of ``args.seeds`` and every other seed
+    folder there, so that a process training some seeds still reports them all."""
     records = []
-    for seed in args.seeds:
+    on_disk = {int(path.name[4:]) for path in run_folder(args, figure, method, 0).parent.glob("seed*")
+               if path.name[4:].isdigit()}
+    for seed in sorted(set(args.seeds) | on_disk):
         folder = run_folder(args, figure, method, seed)
         run = Run(experiment_for(figure, method, seed, budget(args, figure)), folder)
         summary = run.finished_summary()

@@ -49,6 +49,8 @@ def test_a_figure_trains_keeps_and_reports(script, tmp_path, capsys):
 
     script.main(script.Args(**{**vars(args), "seeds": [0]}))
     assert "kept     fig5 diff discrete, noise-free (ours) seed 0" in capsys.readouterr().out
+    # a process that trained one seed still reports every seed on disk
+    assert (tmp_path / "fig5.md").read_text() == table
 
 
 def test_figure_methods_follow_the_paper(script):
