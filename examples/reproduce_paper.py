@@ -138,8 +138,12 @@ def experiment_for(figure: int, method: Method, seed: int, episodes: int) -> Exp
                       stop_when_flat=RCL_STOP if method.is_rcl else None)
 
 
+def curve_folder(args: Args, figure: int, method: Method) -> Path:
+    return Path(args.out) / f"fig{figure}" / method.slug
+
+
 def run_folder(args: Args, figure: int, method: Method, seed: int) -> Path:
-    return Path(args.out) / f"fig{figure}" / method.slug / f"seed{seed}"
+    return curve_folder(args, figure, method) / f"seed{seed}"
 
 
 def budget(args: Args, figure: int) -> int:
@@ -239,8 +243,8 @@ def collect(args: Args, figure: int, method: Method) -> list[RunRecord]:
     """The runs of one curve on disk that have at least a curve: every seed of ``args.seeds`` and every other seed
     folder there, so that a process training some seeds still reports them all."""
     records = []
-    on_disk = {int(path.name[4:]) for path in run_folder(args, figure, method, 0).parent.glob("seed*")
-               if path.name[4:].isdigit()}
+    folders = curve_folder(args, figure, method).glob("seed*")
+    on_disk = {int(path.name[4:]) for path in folders if path.name[4:].isdigit()}
     for seed in sorted(set(args.seeds) | on_disk):
         folder = run_folder(args, figure, method, seed)
         run = Run(experiment_for(figure, method, seed, budget(args, figure)), folder)
