@@ -53,6 +53,7 @@ __all__ = [
     "check_obstacle_density",
     "distinct_cells",
     "draw_layouts",
+    "filled_zeros",
     "free_cells_connected",
     "joint_moves",
     "joint_table_entries",
@@ -62,6 +63,7 @@ __all__ = [
     "move_table",
     "obstacle_map",
     "padded_cells",
+    "put_entries",
     "read_only",
     "relative_rewards",
     "resolve_in_turn",
@@ -1070,21 +1072,31 @@ class GridWorld(ABC):
         Returns:
             (W, 2K (+1), size, size) of the observation dtype.
         """
+        num_worlds = self.num_worlds if worlds is None else len(worlds)
+        return filled_zeros((num_worlds, *self.state_shape), self.obs_dtype, self.state_entries(worlds))
+
+    @property
+    def state_shape(self) -> tuple[int, int, int]:
+        """The shape (2K (+1), size, size) of one world's global state."""
+        return 2 * self.num_agents + self.obstacle_planes, self.size, self.size
+
+    def state_entries(self, worlds: np.ndarray | None = None) -> list[np.ndarray]:
+        """The ones of :meth:`state` as flat indices into a (W, 2K (+1), size, size) array; every other entry is 0.
+
+        Args:
+            worlds: indices of the worlds (all when None).
+        """
         pos = self.pos if worlds is None else self.pos[worlds]
         goal = self.goal if worlds is None else self.goal[worlds]
         w, k = pos.shape
         cells = self._plane_size
-        planes = 2 * k + self.obstacle_planes
-        state = np.zeros((w, planes, self.size, self.size), dtype=self.obs_dtype)
-        flat = state.reshape(-1)
-        world_base = np.arange(w)[:, None] * (planes * cells)
+        world_base = np.arange(w)[:, None] * (self.state_shape[0] * cells)
         base = world_base + np.arange(0, 2 * k * cells, 2 * cells)
-        flat[base + pos] = 1
-        flat[base + cells + goal] = 1
+        entries = [base + pos, base + cells + goal]
         if self.num_obstacles:
             obstacles = self._obstacle_cells if worlds is None else self._obstacle_cells[worlds]
-            flat[world_base + 2 * k * cells + obstacles] = 1
-        return state
+            entries.append(world_base + 2 * k * cells + obstacles)
+        return entries
 
     def observations(self, worlds: np.ndarray) -> np.ndarray:
         """A new array of the current observations of ``worlds`` (W, K, C, size, size), written from their sparse
@@ -1093,12 +1105,19 @@ class GridWorld(ABC):
         Args:
             worlds: the W world indices.
         """
-        out = np.zeros((len(worlds), *self.obs.shape[1:]), dtype=self.obs_dtype)
-        world_size = out[0].size if len(worlds) else 0
+        return filled_zeros((len(worlds), *self.obs.shape[1:]), self.obs_dtype, *self.observation_entries(worlds))
+
+    def observation_entries(self, worlds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray | int]]:
+        """The non-zero entries of :meth:`observations` as flat indices into a (W, K, C, size, size) array and
+        their values (broadcastable); every other entry is 0.
+
+        Args:
+            worlds: the W world indices.
+        """
+        world_size = self.obs[0].size
         shift = (np.arange(len(worlds)) * world_size)[:, None, None] - self._world_offset[worlds][..., None]
-        for index, values in zip(*self._all_obs_entries(worlds)):
-            out.reshape(-1)[index + shift] = values
-        return out
+        indices, values = self._all_obs_entries(worlds)
+        return [index + shift for index in indices], values
 
     def positions(self) -> np.ndarray:
         """Return the (B, K, 2) int64 (row, col) of every agent."""
@@ -1107,6 +1126,26 @@ class GridWorld(ABC):
     def goals(self) -> np.ndarray:
         """Return the (B, K, 2) int64 (row, col) of every agent's goal."""
         return np.stack(np.divmod(self.goal, self.size), axis=-1)
+
+
+def filled_zeros(
+    shape: tuple[int, ...], dtype: np.dtype, indices: list[np.ndarray], values: list[np.ndarray | int] | None = None
+) -> np.ndarray:
+    """A new array of zeros with ``values`` (ones when None) at the flat ``indices``, one value array per index array.
+
+    Example:
+        >>> filled_zeros((2, 3), np.float32, [np.array([1, 5])]).tolist()
+        [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    """
+    out = np.zeros(shape, dtype=dtype)
+    put_entries(out.reshape(-1), indices, values)
+    return out
+
+
+def put_entries(flat: np.ndarray, indices: list[np.ndarray], values: list[np.ndarray | int] | None = None) -> None:
+    """Write ``values`` (ones when None) at the ``indices`` of ``flat``, one value array per index array."""
+    for index, value in zip(indices, values or [1] * len(indices)):
+        flat[index] = value
 
 
 def distinct_cells(rng: np.random.Generator, num_worlds: int, cells: int, count: int) -> np.ndarray:

@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
-from commgrid.core import NUM_ACTIONS, make_world
+from commgrid.core import NUM_ACTIONS, make_world, put_entries
 from commgrid.parallel import GridParallelEnv, observation_box, state_box
 from wrappers._checks import check_int, check_seed
 
-__all__ = ["GridVectorEnv"]
+__all__ = ["GridVectorEnv", "ReusedZeros"]
 
 
 class GridVectorEnv:
@@ -22,6 +23,8 @@ class GridVectorEnv:
     ``info["final_index"]``) the last observation ``final_obs`` (D, K, C, size, size), the last global state
     ``final_state`` and ``episode`` statistics: ``length``, ``team_return`` (Σ over steps of Σ_i r_i) and ``success``
     (terminated on the goals). The returned observation of a finished world is already the first of its next episode.
+    ``final_obs`` and ``final_state`` are never changed by later steps: their memory is reused only once nothing
+    refers to them any longer (see :class:`ReusedZeros`).
 
     Args:
         task: the task's ParallelEnv class (e.g. :class:`commgrid.HiddenGoal`), whose rules and arguments are used.
@@ -53,6 +56,8 @@ class GridVectorEnv:
         self.state_space = state_box(world)
         self._rng: np.random.Generator | None = None
         self._returns = np.zeros(self.num_envs, dtype=np.float64)
+        self._final_obs = ReusedZeros((self.num_envs, *world.obs.shape[1:]), world.obs_dtype)
+        self._final_state = ReusedZeros((self.num_envs, *world.state_shape), world.obs_dtype)
 
     def reset(self, seed: int | None = None) -> tuple[np.ndarray, dict]:
         """Reset every world; ``seed`` re-seeds the one generator, which then drives every later auto-reset.
@@ -84,8 +89,8 @@ class GridVectorEnv:
         if done.any():
             index = np.flatnonzero(done)
             info["final_index"] = index
-            info["final_obs"] = world.observations(index)
-            info["final_state"] = world.state(index)
+            info["final_obs"] = self._final_obs.filled(len(index), *world.observation_entries(index))
+            info["final_state"] = self._final_state.filled(len(index), world.state_entries(index))
             info["episode"] = {
                 "length": world.steps[index].copy(),
                 "team_return": self._returns[index].copy(),
@@ -114,3 +119,46 @@ class GridVectorEnv:
     def positions(self) -> np.ndarray:
         """(N, K, 2) (row, col) of every agent."""
         return self.world.positions()
+
+
+class ReusedZeros:
+    """Sparse arrays handed out from one buffer, which is reused only once no one refers to it or to a view of it.
+
+    A synchronized truncation of 1024 worlds of 40×40 hands out 52 MB of final observations and states. In fresh
+    memory that costs page faults (~1 ms per 7 MB on the machine this was measured on, and up to hundreds of ms when
+    the kernel compacts memory for huge pages) every time; in the reused buffer, clearing the entries written last
+    time costs well under a millisecond. Whoever keeps a handed-out array (or the info dict holding it) keeps its
+    values: the next call then writes into fresh zeros instead. The buffer is allocated at the first call.
+
+    Args:
+        shape: (N, ...), the largest array handed out; a call for W rows returns the view of the first W.
+        dtype: the arrays' dtype.
+
+    Example:
+        >>> buffer = ReusedZeros((4, 3), np.float32)
+        >>> first = buffer.filled(2, [np.array([0, 4])])
+        >>> first.tolist()
+        [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]
+        >>> second = buffer.filled(1, [np.array([2])])  # ``first`` is still held: fresh memory
+        >>> first.tolist(), second.tolist()
+        ([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]])
+    """
+
+    def __init__(self, shape: tuple[int, ...], dtype: np.dtype) -> None:
+        self.shape, self.dtype = shape, np.dtype(dtype)
+        self._buffer: np.ndarray | None = None
+        self._written: list[np.ndarray] = []
+
+    def filled(self, rows: int, indices: list[np.ndarray], values: list[np.ndarray | int] | None = None) -> np.ndarray:
+        """(rows, ...) zeros with ``values`` (ones when None) at the flat ``indices``, one value array per index."""
+        # two references when free: ours and getrefcount's argument (a handed-out view holds a third through .base)
+        if self._buffer is not None and sys.getrefcount(self._buffer) == 2:
+            flat = self._buffer.reshape(-1)
+            for index in self._written:
+                flat[index] = 0
+        else:
+            self._buffer = np.zeros(self.shape, dtype=self.dtype)
+            flat = self._buffer.reshape(-1)
+        put_entries(flat, indices, values)
+        self._written = indices
+        return self._buffer[:rows]

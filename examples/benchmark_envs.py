@@ -35,7 +35,8 @@ class Args:
     steps: int = 50_000
     """env-steps timed for the PettingZoo faces"""
     batched_steps: int = 300
-    """batched steps timed for the batched faces (each steps every world; > 256 so that every world resets once)"""
+    """batched steps timed for the batched faces, after 256 untimed (each steps every world; > 256 so that every
+    world resets once)"""
     num_envs: int = 1024
     """N, worlds of the batched faces"""
     large_num_envs: int = 16384
@@ -98,14 +99,21 @@ def timed_rollout(env, actions: list[dict]) -> float:
 # ---------------------------------------------------------------------------------------------------------------
 # batched faces
 # ---------------------------------------------------------------------------------------------------------------
-def batched_rate(venv, steps: int, message_bits: int | None) -> float:
+def batched_rate(venv, steps: int, message_bits: int | None, warm_up_steps: int = 256) -> float:
+    """env-steps/s of ``steps`` batched steps after ``warm_up_steps`` untimed ones.
+
+    The warm-up passes the first synchronized truncation (at step 256), whose fresh memory a training run pays once;
+    the timed steps then hold the next one (at step 512), as every later 256 steps of a run do.
+    """
     rng = np.random.default_rng(0)
     n, k = venv.num_envs, venv.num_agents
     moves = rng.integers(0, 5, (8, n, k))
     bits = None if message_bits is None else rng.random((8, n, k, message_bits)) < 0.5
     venv.reset(seed=0)
-    start = clock()
-    for t in range(steps):
+    start = 0.0
+    for t in range(warm_up_steps + steps):
+        if t == warm_up_steps:
+            start = clock()
         if bits is None:
             venv.step(moves[t % 8])
         else:

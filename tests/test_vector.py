@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from commgrid import CoordinatedSearch, GridVectorEnv, HiddenGoal
+from commgrid.vector import ReusedZeros
 
 
 @pytest.mark.parametrize("task", [HiddenGoal, CoordinatedSearch])
@@ -53,6 +54,62 @@ def test_vector_episode_statistics():
             returns[index] = 0
             lengths[index] = 0
     assert seen > 500 and lengths.max() <= 12
+
+
+def address(array: np.ndarray) -> int:
+    return array.__array_interface__["data"][0]
+
+
+@pytest.mark.parametrize("task", [HiddenGoal, CoordinatedSearch])
+def test_final_arrays_are_the_world_before_its_reset_and_never_change_while_held(task):
+    # worlds finish at different steps and all together (max_cycles), so the final arrays' rows vary from 1 to N
+    kwargs = {"size": 6, "max_cycles": 7, "obstacle_density": 0.1}
+    venv, shadow = GridVectorEnv(task, num_envs=16, **kwargs), GridVectorEnv(task, num_envs=16, **kwargs)
+    venv.reset(seed=8)
+    shadow.reset(seed=8)
+    rng = np.random.default_rng(8)
+    held, sizes = [], set()
+    for t in range(150):
+        actions = rng.integers(0, 5, (16, 2))
+        *_, info = venv.step(actions)
+        shadow.world.step(actions)  # stepped without the face's reset: it holds every world's final arrays
+        if "final_index" not in info:
+            continue
+        index = info["final_index"]
+        sizes.add(len(index))
+        np.testing.assert_array_equal(info["final_obs"], shadow.world.obs[index])
+        np.testing.assert_array_equal(info["final_state"], shadow.world.state(index))
+        shadow.world.reset(shadow._rng, index)
+        if t % 3 == 0:  # keep some infos, drop the others (whose memory is then reused)
+            held.append((info, info["final_obs"].copy(), info["final_state"].copy()))
+    assert len(sizes) > 3 and 16 in sizes and len(held) > 5
+    for info, final_obs, final_state in held:
+        np.testing.assert_array_equal(info["final_obs"], final_obs)
+        np.testing.assert_array_equal(info["final_state"], final_state)
+
+
+def test_reused_zeros_reuses_only_released_memory():
+    buffer = ReusedZeros((8, 4, 5), np.float32)
+    first = buffer.filled(8, [np.array([0, 21, 159])], [np.array([1.0, 2.0, 3.0])])
+    second = buffer.filled(3, [np.array([7, 8])])
+    assert address(second) != address(first)  # ``first`` is held: fresh memory, and ``first`` keeps its values
+    assert first.reshape(-1)[[0, 21, 159]].tolist() == [1.0, 2.0, 3.0] and first.sum() == 6.0
+    view = second[1:]
+    del first, second
+    third = buffer.filled(2, [np.array([39])])  # a view of ``second`` is held: fresh memory again
+    assert address(third) != address(view) - view.strides[0]
+    assert view.sum() == 0.0
+    del view
+    fourth = buffer.filled(1, [np.array([4])])  # ``third`` is held, so this is fresh too
+    del third
+    kept = address(fourth)
+    del fourth
+    fifth = buffer.filled(2, [np.array([25])])  # nothing held: the same memory, the old entry cleared
+    assert address(fifth) == kept
+    expected = np.zeros((8, 4, 5), np.float32)
+    expected.reshape(-1)[25] = 1.0
+    np.testing.assert_array_equal(fifth.base, expected)
+    assert fifth.shape == (2, 4, 5)
 
 
 def test_bad_vector_input():
