@@ -149,6 +149,12 @@ class ReusedZeros:
         self._buffer: np.ndarray | None = None
         self._written: list[np.ndarray] = []
 
+    def __getstate__(self) -> dict:
+        return {"shape": self.shape, "dtype": self.dtype}  # the buffer is a cache: pickles and snapshots leave it out
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["shape"], state["dtype"])
+
     def filled(self, rows: int, indices: list[np.ndarray], values: list[np.ndarray | int] | None = None) -> np.ndarray:
         """(rows, ...) zeros with ``values`` (ones when None) at the flat ``indices``, one value array per index."""
         # two references when free: ours and getrefcount's argument (a handed-out view holds a third through .base)
