@@ -8,8 +8,11 @@ import re
 
 import pytest
 import torch
+from conftest import assert_step_alike, stepped_through_a_synchronized_truncation
 
 from baselines.checkpoint import MAGIC, CheckpointError, checkpoint_kind, load_checkpoint, save_checkpoint
+from baselines.snapshot import capture_state, restore_state
+from commgrid import GridVectorEnv, HiddenGoal
 from commgrid._io import atomic_open, atomic_write_text
 
 TENSORS = {"weights": torch.arange(6.0).reshape(2, 3), "optimizer": {"state": {0: {"step": torch.tensor(4.0)}},
@@ -110,3 +113,13 @@ def test_atomic_open_keeps_the_old_file_when_the_writer_fails(tmp_path):
     with atomic_open(target, "wb") as handle:
         handle.write(buffer.getvalue())
     assert target.read_bytes() == buffer.getvalue()
+
+
+def test_env_snapshots_leave_the_reused_final_buffers_out():
+    venv = stepped_through_a_synchronized_truncation()
+    tree, arrays = capture_state(venv)
+    # the world's observations once, not again as final observations and states
+    assert sum(array.numel() for array in arrays.values()) < 2 * venv.world.obs.nbytes
+    restored = GridVectorEnv(HiddenGoal, num_envs=64, size=12, max_cycles=3)
+    restore_state(restored, tree, arrays)
+    assert_step_alike([venv, restored])

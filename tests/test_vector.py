@@ -6,6 +6,7 @@ import pickle
 
 import numpy as np
 import pytest
+from conftest import assert_step_alike, stepped_through_a_synchronized_truncation
 
 from commgrid import CoordinatedSearch, GridVectorEnv, HiddenGoal
 from commgrid.vector import ReusedZeros
@@ -114,30 +115,13 @@ def test_reused_zeros_reuses_only_released_memory():
     assert fifth.shape == (2, 4, 5)
 
 
-def test_reused_buffers_are_left_out_of_pickles_and_snapshots():
-    from baselines.snapshot import capture_state, restore_state
-
-    venv = GridVectorEnv(HiddenGoal, num_envs=64, size=12, max_cycles=3)
-    venv.reset(seed=1)
-    before = len(pickle.dumps(venv))
-    rng = np.random.default_rng(1)
-    for _ in range(3):  # every world truncates at step 3: the buffers now hold 64 worlds' final arrays
-        *_, info = venv.step(rng.integers(0, 5, (64, 2)))
-    assert len(info["final_index"]) == 64
-    del info
-    assert abs(len(pickle.dumps(venv)) - before) < 1000  # the final obs alone would add 64 * 2 * 2 * 144 * 4 bytes
-    _, arrays = capture_state(venv)
-    assert sum(array.numel() for array in arrays.values()) < 2 * venv.world.obs.nbytes
-    copy, restored = pickle.loads(pickle.dumps(venv)), GridVectorEnv(HiddenGoal, num_envs=64, size=12, max_cycles=3)
-    restore_state(restored, *capture_state(venv))
-    actions = rng.integers(0, 5, (7, 64, 2))  # through the next synchronized truncation, at step 6
-    for step in actions:
-        results = [env.step(step) for env in (venv, copy, restored)]
-        for other in results[1:]:
-            np.testing.assert_array_equal(other[0], results[0][0])
-            assert other[4].keys() == results[0][4].keys()
-            for key in ("final_index", "final_obs", "final_state"):
-                np.testing.assert_array_equal(other[4].get(key, []), results[0][4].get(key, []))
+def test_reused_buffers_are_left_out_of_pickles():
+    fresh = GridVectorEnv(HiddenGoal, num_envs=64, size=12, max_cycles=3)
+    fresh.reset(seed=1)
+    venv = stepped_through_a_synchronized_truncation()
+    # the final observations alone would add 64 * 2 * 2 * 144 * 4 bytes
+    assert abs(len(pickle.dumps(venv)) - len(pickle.dumps(fresh))) < 1000
+    assert_step_alike([venv, pickle.loads(pickle.dumps(venv))])
 
 
 def test_bad_vector_input():
