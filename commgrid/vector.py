@@ -160,8 +160,7 @@ class ReusedZeros:
         # two references when free: ours and getrefcount's argument (a handed-out view holds a third through .base)
         if self._buffer is not None and sys.getrefcount(self._buffer) == 2:
             flat = self._buffer.reshape(-1)
-            for index in self._written:
-                flat[index] = 0
+            put_entries(flat, self._written, [0] * len(self._written))
         else:
             self._buffer = np.zeros(self.shape, dtype=self.dtype)
             flat = self._buffer.reshape(-1)
