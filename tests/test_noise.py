@@ -419,6 +419,32 @@ def test_poisson_points_cover_every_power_of_two_piece_at_rate_p():
     assert_rate(int(hits[-1]), draws, p)  # the last entry is a piece of its own
 
 
+@pytest.mark.parametrize("size", [1, 80, 65_536, 81_920, 3 * 65_536 + 5])
+@pytest.mark.parametrize("rates", [(0.1,), (0.05, 0.0526), (0.0, 0.1), (0.2, 0.0, 0.03)])
+def test_poisson_points_are_the_draws_of_the_piece_by_piece_definition(size, rates):
+    """The fast path equals the sampler written out: a count per process and piece, then the positions of all of
+    them from one stream of 16-bit draws, each the low bits of its draw within its piece. So the stream (and every
+    seeded channel) stays as it was when the sampler is made faster."""
+    from wrappers.noise import poisson_points, power_of_two_pieces
+
+    reference_rng = np.random.default_rng(size)
+    segments = [(offset, piece, int(reference_rng.poisson(-np.log1p(-q) * piece)) if q else 0)
+                for q in rates for offset, piece in power_of_two_pieces(size)]
+    total = sum(count for *_, count in segments)
+    draws = reference_rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total].astype(np.int64)
+    expected, start = [], 0
+    for offset, piece, count in segments:
+        expected.append(offset + (draws[start : start + count] % piece))
+        start += count
+    per_process = len(segments) // len(rates)
+    expected = [np.concatenate(expected[i : i + per_process]) for i in range(0, len(segments), per_process)]
+    got = poisson_points(size, rates[0], np.random.default_rng(size), *rates[1:])
+    got = got if len(rates) > 1 else [got]
+    for g, e in zip(got, expected, strict=True):
+        assert g.dtype == np.intp
+        np.testing.assert_array_equal(g, e)
+
+
 def test_uniform_below_is_uniform_including_the_redrawn_values():
     from wrappers.noise import uniform_below
 

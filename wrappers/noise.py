@@ -127,23 +127,22 @@ def poisson_points(size: int, p: float, rng: np.random.Generator, *more: float) 
         >>> round(np.unique(hits).size / 100_000, 2)
         0.1
     """
-    rates = [-math.log1p(-q) for q in (p, *more)]
     pieces = power_of_two_pieces(size)
-    counts = [int(rng.poisson(rate * piece)) if rate else 0 for rate in rates for _, piece in pieces]
-    total = sum(counts)
-    draws = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total]
-    points = np.empty(total, dtype=np.intp)
-    start = 0
-    for count, (offset, piece) in zip(counts, pieces * len(rates)):  # one slice per process and piece
-        hits = points[start : start + count]
-        np.bitwise_and(draws[start : start + count], piece - 1, out=hits, casting="unsafe")  # widened as written
-        if offset:
-            hits += offset
-        start += count
+    means = [-math.log1p(-q) * piece for q in (p, *more) for _, piece in pieces]
+    counts = [int(rng.poisson(mean)) if mean else 0 for mean in means]  # scalar calls: the array form is slower
+    bounds = list(itertools.accumulate(counts, initial=0))
+    points = rng.bit_generator.random_raw(-(-bounds[-1] // 4)).view(np.uint16)[: bounds[-1]].astype(np.intp)
+    for i, (offset, piece) in enumerate(pieces * (1 + len(more))):
+        if counts[i] and (offset or piece < 1 << 16):  # the first full piece's points are the draws themselves
+            hits = points[bounds[i] : bounds[i + 1]]
+            if piece < 1 << 16:
+                hits &= piece - 1
+            if offset:
+                hits += offset
     if not more:
         return points
-    per_process = [sum(counts[i : i + len(pieces)]) for i in range(0, len(counts), len(pieces))]
-    return [points[end - count : end] for count, end in zip(per_process, itertools.accumulate(per_process))]
+    ends = bounds[:: len(pieces)]
+    return [points[start:end] for start, end in itertools.pairwise(ends)]
 
 
 @functools.lru_cache(maxsize=64)
