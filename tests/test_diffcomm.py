@@ -260,10 +260,13 @@ def pettingzoo_episodes(model: DiffComm, env_id: str, n_episodes: int, seed: int
 
 @pytest.mark.slow
 def test_a_trained_model_solves_episodes_in_a_pettingzoo_loop(trained_models):
+    """Sampled actions, as :func:`baselines.evaluation.evaluate` plays by default: greedy play of a policy trained
+    this briefly can repeat a blocked move until the episode ends (on an AVX2 machine, whose float rounding trains
+    a slightly different model, greedy play solved 62% of these episodes and sampled play 97%)."""
     lengths, solved = pettingzoo_episodes(trained_models["dither"], "commgrid/HiddenGoalComm-v0", 128, seed=3,
-                                          **SMALL)
+                                          deterministic=False, **SMALL)
     silent_lengths, _ = pettingzoo_episodes(trained_models["none"], "commgrid/HiddenGoalComm-v0", 128, seed=3,
-                                            **SMALL)
+                                            deterministic=False, **SMALL)
     assert solved.mean() > 0.8
     assert lengths.mean() < 0.6 * silent_lengths.mean()
 

@@ -4,7 +4,16 @@ determinism, composition, reprs and input validation."""
 import numpy as np
 import pytest
 
-from wrappers.noise import BitFlip, ChannelNoise, Compose, DistanceBitFlip, DrawnAhead, GilbertElliott, MessageDrop
+from wrappers.noise import (
+    SPARSE_BLOCK_BITS,
+    BitFlip,
+    ChannelNoise,
+    Compose,
+    DistanceBitFlip,
+    DrawnAhead,
+    GilbertElliott,
+    MessageDrop,
+)
 
 Z = 5.0
 
@@ -503,11 +512,91 @@ def test_large_calls_through_drawn_ahead_keep_the_rates(p01, p10):
     bits = random_bits((1024, 2, 1, 40), seed=6)
     rng = np.random.default_rng(7)
     flipped = np.stack([noise(bits, rng) != bits for _ in range(20)])
-    assert noise.calls_left == 0
+    assert noise.calls_left == -20 % (SPARSE_BLOCK_BITS // bits.size)  # two blocks of positions, 12 calls each
     assert_rate(np.count_nonzero(flipped & ~bits), 20 * np.count_nonzero(~bits), p01)
     assert_rate(np.count_nonzero(flipped & bits), 20 * np.count_nonzero(bits), p10)
     for kind in (bits, ~bits):  # within one kind of sent bit (their rates differ), calls are independent
         assert_uncorrelated(flipped[:-1][:, kind], flipped[1:][:, kind])
+
+
+def sparse_block_by_definition(model, bits_per_call, rng, calls):
+    """The bits of ``calls`` calls of a sparse BitFlip block written out: every count first (call, process, piece),
+    then every position from one stream of 16-bit draws, then each call's flips applied through dense masks."""
+    from wrappers.noise import power_of_two_pieces
+
+    low, high = sorted((model.p01, model.p10))
+    rates = (low,) if low == high else (low, 1 - (1 - high) / (1 - low))
+    pieces = power_of_two_pieces(bits_per_call.size)
+    counts = [[[int(rng.poisson(-np.log1p(-q) * piece)) for _, piece in pieces] for q in rates] for _ in range(calls)]
+    total = int(np.sum(counts))
+    draws = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total].astype(np.int64)
+    start, delivered = 0, []
+    for call_counts in counts:
+        masks = []
+        for process_counts in call_counts:
+            mask = np.zeros(bits_per_call.size, dtype=bool)
+            for (offset, piece), count in zip(pieces, process_counts):
+                mask[offset + draws[start : start + count] % piece] = True
+                start += count
+            masks.append(mask.reshape(bits_per_call.shape))
+        received = bits_per_call.copy()
+        if len(masks) == 2:  # the extra process turns the commoner kind into the other
+            commoner = model.p10 > model.p01
+            received[masks[1] & (bits_per_call == commoner)] = not commoner
+        received[masks[0]] = ~bits_per_call[masks[0]]
+        delivered.append(received)
+    return delivered
+
+
+@pytest.mark.parametrize("model", [BitFlip(0.1, 0.05), BitFlip(0.01, 0.2), BitFlip(0.02)], ids=repr)
+def test_sparse_blocks_deliver_the_draws_of_their_definition(model):
+    """Across two blocks of positions (12 calls of 81,920 bits each)."""
+    bits = random_bits((1024, 2, 1, 40), seed=31)
+    calls_per_block = SPARSE_BLOCK_BITS // bits.size
+    ahead, rng, reference_rng = DrawnAhead(model, 1 << 16), np.random.default_rng(32), np.random.default_rng(32)
+    expected = [
+        *sparse_block_by_definition(model, bits, reference_rng, calls_per_block),
+        *sparse_block_by_definition(model, bits, reference_rng, calls_per_block),
+    ]
+    for call, want in enumerate(expected):
+        np.testing.assert_array_equal(ahead(bits, rng), want, err_msg=f"call {call}")
+    assert ahead.calls_left == 0 and rng.random() == reference_rng.random()  # the same draws were made
+
+
+def test_sparse_blocks_continue_identically_after_pickling_mid_block():
+    import pickle
+
+    bits = random_bits((1024, 2, 1, 40), seed=33)
+    ahead, rng = DrawnAhead(BitFlip(0.1, 0.05), 1 << 16), np.random.default_rng(34)
+    for _ in range(5):
+        ahead(bits, rng)
+    clone, clone_rng = pickle.loads(pickle.dumps((ahead, rng)))
+    assert clone.calls_left == ahead.calls_left == 7
+    for _ in range(20):  # past the block boundary
+        np.testing.assert_array_equal(clone(bits, clone_rng), ahead(bits, rng))
+
+
+def test_sparse_blocks_overwrite_only_what_a_flat_view_writes_through():
+    bits = random_bits((40, 2, 1, 1024), seed=35).transpose(3, 1, 2, 0)  # not C-contiguous: reshape would copy
+    kept = bits.copy()
+    for overwrite in (False, True):
+        ahead = DrawnAhead(BitFlip(0.1, 0.05), 1 << 16)
+        received = ahead(bits, np.random.default_rng(36), overwrite=overwrite)
+        np.testing.assert_array_equal(received, ahead(kept.copy(), np.random.default_rng(36)))
+        np.testing.assert_array_equal(bits, kept)
+    read_only = kept.copy()
+    read_only.flags.writeable = False
+    ahead = DrawnAhead(BitFlip(0.1, 0.05), 1 << 16)
+    assert ahead(read_only, np.random.default_rng(36), overwrite=True).flags.writeable
+
+
+def test_masks_after_a_sparse_block_come_from_a_block_of_masks():
+    ahead, rng = DrawnAhead(BitFlip(0.1, 0.05), 1 << 16), np.random.default_rng(37)
+    ahead(np.zeros((1024, 2, 1, 40), dtype=bool), rng)
+    if_zero, if_one = ahead.flip_masks((1024, 2, 1, 40), rng)
+    assert if_zero.shape == if_one.shape == (1024, 2, 1, 40) and ahead.calls_left == 0
+    assert_rate(np.count_nonzero(if_zero), if_zero.size, 0.1)
+    assert_rate(np.count_nonzero(if_one), if_one.size, 0.05)
 
 
 def test_every_model_declares_its_fields_once_and_both_readers_use_them():

@@ -127,22 +127,49 @@ def poisson_points(size: int, p: float, rng: np.random.Generator, *more: float) 
         >>> round(np.unique(hits).size / 100_000, 2)
         0.1
     """
+    points, bounds = poisson_point_block(size, (p, *more), 1, rng)
+    if not more:
+        return points
+    return [points[start:end] for start, end in itertools.pairwise(bounds)]
+
+
+def poisson_point_block(
+    size: int, probabilities: tuple[float, ...], calls: int, rng: np.random.Generator
+) -> tuple[np.ndarray, list[int]]:
+    """:func:`poisson_points` of every process in ``probabilities`` for ``calls`` arrays of ``size`` entries at once.
+
+    All counts are drawn first, call by call, process by process, piece by piece, then all positions in one draw, in
+    the same order; for one call these are exactly :func:`poisson_points`' draws.
+
+    Returns:
+        ``(points, bounds)``: the positions of process ``q`` in call ``c`` are
+        ``points[bounds[i] : bounds[i + 1]]`` with ``i = c * len(probabilities) + q``.
+
+    Example:
+        >>> points, bounds = poisson_point_block(1000, (0.1, 0.02), 3, np.random.default_rng(0))
+        >>> len(bounds), bounds[-1] == points.size, int(points.max()) < 1000
+        (7, True, True)
+    """
     pieces = power_of_two_pieces(size)
-    means = [-math.log1p(-q) * piece for q in (p, *more) for _, piece in pieces]
-    counts = [int(rng.poisson(mean)) if mean else 0 for mean in means]  # scalar calls: the array form is slower
-    bounds = list(itertools.accumulate(counts, initial=0))
-    points = rng.bit_generator.random_raw(-(-bounds[-1] // 4)).view(np.uint16)[: bounds[-1]].astype(np.intp)
-    for i, (offset, piece) in enumerate(pieces * (1 + len(more))):
-        if counts[i] and (offset or piece < 1 << 16):  # the first full piece's points are the draws themselves
-            hits = points[bounds[i] : bounds[i + 1]]
+    means = [-math.log1p(-q) * piece for q in probabilities for _, piece in pieces]
+    if calls == 1:  # scalar calls: numpy's array form costs more than a few of them
+        counts = [int(rng.poisson(mean)) if mean else 0 for mean in means]  # a mean of 0 draws nothing
+    else:  # the array form draws as the scalar calls do, one after the other, and nothing for a mean of 0
+        counts = rng.poisson(np.tile(means, calls)).tolist()
+    segments = list(itertools.accumulate(counts, initial=0))
+    total = segments[-1]
+    points = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total].astype(np.intp)
+    moved = [(i, offset, piece) for i, (offset, piece) in enumerate(pieces * len(probabilities))
+             if offset or piece < 1 << 16]  # the first piece of 2**16 entries: its draws are its positions
+    per_call = len(means)
+    for call in range(calls):
+        for i, offset, piece in moved:
+            hits = points[segments[call * per_call + i] : segments[call * per_call + i + 1]]
             if piece < 1 << 16:
                 hits &= piece - 1
             if offset:
                 hits += offset
-    if not more:
-        return points
-    ends = bounds[:: len(pieces)]
-    return [points[start:end] for start, end in itertools.pairwise(ends)]
+    return points, segments[:: len(pieces)]
 
 
 @functools.lru_cache(maxsize=64)
@@ -277,6 +304,16 @@ class ChannelNoise:
         if_zero, if_one = self.flip_masks((1, *bits.shape), rng)
         return received_bits(bits, if_zero[0], (if_zero == if_one)[0], out=bits if overwrite else None)
 
+    def sparse_block(self, size: int, calls: int, rng: np.random.Generator) -> SparseFlipBlock | None:
+        """The flips of ``calls`` calls on ``size`` bits drawn at once as positions, for a model whose flips are rare
+        enough to be drawn so; None (the default) for a model that draws masks.
+
+        Example:
+            >>> MessageDrop(0.1).sparse_block(81_920, 12, np.random.default_rng(0)) is None
+            True
+        """
+        return None
+
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
         raise NotImplementedError
 
@@ -340,6 +377,17 @@ class BitFlip(ChannelNoise):
         """Whether both directions flip with the same probability."""
         return self.p01 == self.p10
 
+    @property
+    def position_probabilities(self) -> tuple[float, ...]:
+        """The probabilities of the processes whose positions the sparse regime draws: the rarer flips, then (when
+        asymmetric) the extra flips of the commoner kind, ``1 - (1 - high) / (1 - low)`` (see :meth:`write_flips`).
+
+        Example:
+            >>> [round(p, 4) for p in BitFlip(0.1, 0.05).position_probabilities]
+            [0.05, 0.0526]
+        """
+        return (self._rarer,) if self.symmetric else (self._rarer, self._extra)
+
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Draw both masks; see :meth:`ChannelNoise.flip_masks`.
 
@@ -366,23 +414,84 @@ class BitFlip(ChannelNoise):
         """:meth:`ChannelNoise.received_once`; in the sparse regime it writes only the flipped positions."""
         if not self._sparse:
             return super().received_once(bits, rng, overwrite=overwrite)
-        received = bits if overwrite else bits.copy()
-        flat = received.reshape(-1)
-        if self.symmetric:
-            rarer = poisson_points(flat.size, self._rarer, rng)
-            flat[rarer] = ~flat[rarer]  # a position drawn twice reads the sent bit both times: it flips once
-            return received
-        # rarer flips either kind of bit; extra flips only the commoner kind, so whatever it hits arrives as the other
-        # kind (a 0 hit becomes 1, a 1 stays 1 when 0s flip more): one value scattered, nothing gathered. The rarer
-        # flips are read before extra writes, so a position both hit arrives flipped either way.
-        rarer, extra = poisson_points(flat.size, self._rarer, rng, self._extra)
-        flipped = ~flat[rarer]
-        flat[extra] = not self._commoner_kind
-        flat[rarer] = flipped
+        received = writable_copy(bits, overwrite)
+        SparseFlipBlock(self, received.size, 1, rng).write(received.reshape(-1), 0)  # a block of one call
         return received
+
+    def write_flips(self, flat: np.ndarray, rarer: np.ndarray, extra: np.ndarray | None = None) -> None:
+        """Deliver the sent bits of the flat bool array ``flat`` in place, given the sparse regime's positions.
+
+        ``rarer`` positions flip either kind of bit (at the lower probability); ``extra`` positions (asymmetric
+        models only) flip the commoner kind only, so whatever they hit arrives as the other kind: one value
+        scattered, nothing gathered. The rarer flips are read before extra writes, so a position both hit arrives
+        flipped either way, and a position drawn twice reads the sent bit both times: it flips once.
+
+        Example:
+            >>> flat = np.array([False, False, True, True])
+            >>> BitFlip(0.1, 0.05).write_flips(flat, np.array([0, 2]), np.array([1, 3]))
+            >>> flat.tolist()  # 0 and 2 flip; 1 is a 0, which extra turns to 1; 3 is a 1, which it leaves
+            [True, True, False, True]
+        """
+        flipped = ~flat[rarer]
+        if extra is not None:
+            flat[extra] = not self._commoner_kind
+        flat[rarer] = flipped
+
+    def sparse_block(self, size: int, calls: int, rng: np.random.Generator) -> SparseFlipBlock | None:
+        """:meth:`ChannelNoise.sparse_block`: in the sparse regime, ``calls`` calls' positions in one draw."""
+        return SparseFlipBlock(self, size, calls, rng) if self._sparse else None
 
     def __repr__(self) -> str:
         return f"BitFlip(p01={self.p01!r}, p10={self.p10!r})"
+
+
+def writable_copy(bits: np.ndarray, overwrite: bool) -> np.ndarray:
+    """``bits`` itself when ``overwrite`` allows it and a flat view of it writes through, else a C-ordered copy."""
+    return bits if overwrite and bits.flags.c_contiguous and bits.flags.writeable else bits.copy()
+
+
+class SparseFlipBlock:
+    """The flipped positions of a sparse :class:`BitFlip` for ``calls`` calls on ``size`` bits, drawn in one go.
+
+    One :func:`poisson_point_block` draw for all calls: the Poisson counts and the 16-bit draws of a call at N = 1024
+    cost a few numpy calls each, which a block shares out. Each call's positions are the model's processes at their
+    exact rates, independent of every other call's.
+
+    Args:
+        model: a BitFlip in its sparse regime.
+        size: bits per call.
+        calls: calls the block serves.
+        rng: generator to draw from.
+
+    Example:
+        >>> block = SparseFlipBlock(BitFlip(1e-9), 8, 2, np.random.default_rng(0))
+        >>> flat = np.array([True, False] * 4)
+        >>> block.write(flat, 1)
+        >>> flat.tolist()  # at p = 1e-9 nothing flips
+        [True, False, True, False, True, False, True, False]
+    """
+
+    def __init__(self, model: BitFlip, size: int, calls: int, rng: np.random.Generator) -> None:
+        self.model, self.size, self.calls = model, size, calls
+        self._points, self._bounds = poisson_point_block(size, model.position_probabilities, calls, rng)
+        self._split()
+
+    def _split(self) -> None:
+        """Each call's positions, one view per process."""
+        processes = len(self.model.position_probabilities)
+        cuts = [self._bounds[c * processes : (c + 1) * processes + 1] for c in range(self.calls)]
+        self._positions = [tuple(self._points[start:end] for start, end in itertools.pairwise(c)) for c in cuts]
+
+    def write(self, flat: np.ndarray, call: int) -> None:
+        """Deliver call ``call``'s flips into the flat bool array ``flat`` (of ``size`` bits), in place."""
+        self.model.write_flips(flat, *self._positions[call])
+
+    def __getstate__(self) -> dict:
+        return {name: value for name, value in self.__dict__.items() if name != "_positions"}  # views: rebuilt
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._split()
 
 
 class MessageDrop(ChannelNoise):
@@ -651,19 +760,22 @@ class Compose(ChannelNoise):
 
 
 class DrawnAhead(ChannelNoise):
-    """Draw a memoryless model's flip masks for many calls in one go and hand them out one call at a time.
+    """Draw a memoryless model's flips for many calls in one go and hand them out one call at a time.
 
     A small link array (one PettingZoo step carries 80 bits) costs the same few microseconds to corrupt whatever its
     size: the cost is numpy's per-call overhead. So for a memoryless model the masks of
     ``max(1, block_bits // bits.size)`` calls are drawn at once, as one ``(calls, *bits.shape)`` draw, and each call
     takes the next slice. The draws are the model's own, made in the same order, so the corruption is distributed
-    exactly as the model's; a call with bits of another shape or with another generator (a reseeded channel) starts a
-    new block. Models that are not memoryless are passed through, one draw per call. Both channel faces wrap their
-    model in this with the default ``block_bits``, so they draw alike.
+    exactly as the model's. Arrays of more than half ``block_bits`` (the batched face's ``N·K·(K-1)·B`` bits) are
+    served from a :meth:`ChannelNoise.sparse_block` of :data:`SPARSE_BLOCK_BITS` bits' worth of calls where the
+    model draws its flips as positions (:class:`BitFlip` up to :data:`SPARSE_LIMIT`), and otherwise delivered one
+    call at a time (:meth:`ChannelNoise.received_once`). A call with bits of another shape or with another generator
+    (a reseeded channel) starts a new block. Models that are not memoryless are passed through, one draw per call.
+    Both channel faces wrap their model in this with the default ``block_bits``, so they draw alike.
 
     Args:
         model: the channel model.
-        block_bits: bits of masks drawn per block (at least 1); arrays of this size or more are drawn per call.
+        block_bits: bits of masks drawn per block (at least 1).
 
     Raises:
         TypeError: if ``model`` is not a ChannelNoise or ``block_bits`` not an int.
@@ -676,6 +788,10 @@ class DrawnAhead(ChannelNoise):
         (2, 1, 40)
         >>> noise.calls_left
         101
+        >>> noise(np.zeros((1024, 2, 1, 40), dtype=bool), rng).shape  # the positions of 12 calls of 81,920 bits
+        (1024, 2, 1, 40)
+        >>> noise.calls_left
+        11
     """
 
     def __init__(self, model: ChannelNoise, block_bits: int = 8192) -> None:
@@ -688,6 +804,7 @@ class DrawnAhead(ChannelNoise):
         self._shape: tuple[int, ...] | None = None
         self._rng: np.random.Generator | None = None
         self._if_zero = self._informative = np.zeros((0,), dtype=bool)
+        self._sparse: SparseFlipBlock | None = None  # the block when it holds positions rather than masks
         self._next = self._calls = 0
 
     @property
@@ -710,15 +827,19 @@ class DrawnAhead(ChannelNoise):
         self.model.reset(rng, link_shape, mask)
 
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """The next call's masks from the block; see :meth:`ChannelNoise.flip_masks`."""
-        index = self._next_call(tuple(shape), rng)
+        """The next call's masks from a block of masks; see :meth:`ChannelNoise.flip_masks`."""
+        shape = tuple(shape)
+        index = self._next
+        if index == self._calls or rng is not self._rng or shape != self._shape or self._sparse is not None:
+            index = self._draw_masks(shape, rng)
+        self._next = index + 1
         if_zero = self._if_zero[index]
         return if_zero, if_zero == self._informative[index]
 
     def __call__(
         self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None, *, overwrite: bool = False
     ) -> np.ndarray:
-        """Corrupt one message per link with the next call's masks; see :meth:`ChannelNoise.__call__`."""
+        """Corrupt one message per link with the next call's flips; see :meth:`ChannelNoise.__call__`."""
         if not self.memoryless:
             return super().__call__(bits, rng, distance, overwrite=overwrite)
         index = self._next
@@ -731,26 +852,34 @@ class DrawnAhead(ChannelNoise):
             or bits.dtype != np.bool_
         ):
             _check_bits(bits)
-            if bits.size * 2 > self.block_bits:  # a block of one call: the model delivers it with the same draws
-                self._shape, self._rng, self._calls, self._next = bits.shape, rng, 0, 0
+            if bits.size * 2 <= self.block_bits:
+                index = self._draw_masks(bits.shape, rng)
+            elif (sparse := self.model.sparse_block(bits.size, max(1, SPARSE_BLOCK_BITS // bits.size), rng)) is None:
+                self._start(bits.shape, rng, 0, None)  # a block of one call: the model delivers it with its draws
                 return self.model.received_once(bits, rng, overwrite=overwrite)
-            index = self._draw_block(bits.shape, rng)
+            else:
+                index = self._start(bits.shape, rng, sparse.calls, sparse)
         self._next = index + 1
-        return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this per-step path
+        if self._sparse is None:
+            return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this path
+        received = writable_copy(bits, overwrite)
+        self._sparse.write(received.reshape(-1), index)
+        return received
 
-    def _next_call(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
-        index = self._next
-        if index == self._calls or rng is not self._rng or shape != self._shape:
-            index = self._draw_block(shape, rng)
-        self._next = index + 1
-        return index
-
-    def _draw_block(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
+    def _draw_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
         """Draw the masks of a new block of calls on bits of ``shape``; returns the first call's index, 0."""
         calls = max(1, self.block_bits // max(1, int(np.prod(shape))))
         if_zero, if_one = self.model.flip_masks((calls, *shape), rng)
         self._if_zero, self._informative = if_zero, if_zero == if_one
-        self._shape, self._rng, self._calls = shape, rng, calls
+        return self._start(shape, rng, calls, None)
+
+    def _start(
+        self, shape: tuple[int, ...], rng: np.random.Generator, calls: int, sparse: SparseFlipBlock | None
+    ) -> int:
+        """Make a new block current: ``calls`` calls on bits of ``shape`` from ``rng``; returns its first index, 0."""
+        self._shape, self._rng, self._calls, self._next, self._sparse = shape, rng, calls, 0, sparse
+        if sparse is not None:
+            self._if_zero = self._informative = np.zeros((0,), dtype=bool)  # let the last block of masks go
         return 0
 
     def _corrupt(self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None) -> np.ndarray:
@@ -758,6 +887,11 @@ class DrawnAhead(ChannelNoise):
 
     def __repr__(self) -> str:
         return f"DrawnAhead({self.model!r}, block_bits={self.block_bits})"
+
+
+SPARSE_BLOCK_BITS = 1 << 20
+"""Bits' worth of calls whose flip positions :class:`DrawnAhead` draws at once for arrays over half its
+``block_bits`` (12 calls of the batched face's 81,920 bits at N = 1024; one call for arrays of more)."""
 
 
 __all__ = [
