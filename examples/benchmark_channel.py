@@ -6,6 +6,9 @@ runs interleaved and the best of ``--repeats`` kept, so that load from other pro
 prints env-steps per CPU-second, µs per step and the ratios to the plain env (issue 16 asks for >= 80k env-steps/s of
 the noisy PettingZoo face and >= 0.6 of the plain batched env for the noisy batched face at N = 1024).
 
+The last batched line is a floor, not a channel: the same noisy face with its flip positions drawn before the run
+and served again and again (:class:`PredrawnBitFlip`), so that a step pays for writing the flips but draws nothing.
+
     python -m examples.benchmark_channel
     python -m examples.benchmark_channel --steps 50000 --repeats 5 --num-envs 1024
 
@@ -19,9 +22,12 @@ import argparse
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 import commgrid
 from examples.benchmark_envs import batched_rate, sample_parallel_actions, side_by_side, timed_rollout
 from wrappers import BitFlip, CommChannel, VectorCommChannel
+from wrappers.noise import SPARSE_BLOCK_BITS, SparseFlipBlock
 
 
 @dataclass
@@ -38,10 +44,33 @@ class Args:
     """best of this many interleaved runs is reported"""
 
 
+class PredrawnBitFlip(BitFlip):
+    """A BitFlip whose one block of flip positions is drawn at construction and served for every block after.
+
+    The channel runs its own code path (:class:`wrappers.noise.DrawnAhead` asks for a block every
+    :data:`wrappers.noise.SPARSE_BLOCK_BITS` bits' worth of calls and writes each call's flips), but nothing is drawn
+    while it runs: the time of the flips' gathers and scatters alone, the floor of any exact sampler. The flips
+    repeat every block, so this is a benchmark, not a channel.
+
+    Args:
+        p01, p10: as for BitFlip (in its sparse regime).
+        size: bits per call, ``N·K·(K-1)·B``.
+    """
+
+    def __init__(self, p01: float, p10: float, size: int) -> None:
+        super().__init__(p01, p10)
+        self._block = super().sparse_block(size, max(1, SPARSE_BLOCK_BITS // size), np.random.default_rng(0))
+
+    def sparse_block(self, size: int, calls: int, rng: np.random.Generator) -> SparseFlipBlock | None:
+        return self._block
+
+
 def runs(args: Args) -> list[tuple[str, Callable[[], float]]]:
-    """(name, run returning env-steps/s) of the six faces: plain, noise-free and noisy, single and batched."""
+    """(name, run returning env-steps/s) of the six faces (plain, noise-free and noisy, single and batched) and the
+    floor of the noisy batched face."""
     task, bits, n = commgrid.HiddenGoal, args.message_bits, args.num_envs
     noise = BitFlip(0.1, 0.05)
+    predrawn = PredrawnBitFlip(noise.p01, noise.p10, n * 2 * bits)
     agents = task().possible_agents
     moves = sample_parallel_actions(agents, args.steps, None)
     comm_actions = sample_parallel_actions(agents, args.steps, bits)
@@ -55,6 +84,9 @@ def runs(args: Args) -> list[tuple[str, Callable[[], float]]]:
          lambda: batched_rate(VectorCommChannel(commgrid.GridVectorEnv(task, n), bits), args.batched_steps, bits)),
         (f"batched N={n} + VectorCommChannel + {noise!r}",
          lambda: batched_rate(VectorCommChannel(commgrid.GridVectorEnv(task, n), bits, noise=noise),
+                              args.batched_steps, bits)),
+        (f"batched N={n} + ... + flips drawn before the run (floor)",
+         lambda: batched_rate(VectorCommChannel(commgrid.GridVectorEnv(task, n), bits, noise=predrawn),
                               args.batched_steps, bits)),
     ]
 
@@ -71,7 +103,8 @@ def main(args: Args) -> None:
           f"{1e6 / rates[2] - 1e6 / rates[0]:.2f} us noisy per env-step")
     n = args.num_envs
     print(f"channel overhead, batched N={n}: {1e6 * n / rates[4] - 1e6 * n / rates[3]:.1f} us noise-free, "
-          f"{1e6 * n / rates[5] - 1e6 * n / rates[3]:.1f} us noisy per step of all worlds")
+          f"{1e6 * n / rates[5] - 1e6 * n / rates[3]:.1f} us noisy, "
+          f"{1e6 * n / rates[6] - 1e6 * n / rates[3]:.1f} us with nothing drawn, per step of all worlds")
 
 
 if __name__ == "__main__":
