@@ -891,7 +891,7 @@ class DrawnAhead(ChannelNoise):
 
 SPARSE_BLOCK_BITS = 1 << 20
 """Bits' worth of calls whose flip positions :class:`DrawnAhead` draws at once for arrays over half its
-``block_bits`` (12 calls of the batched face's 81,920 bits at N = 1024; one call for arrays of more)."""
+``block_bits``: 12 calls of the batched face's 81,920 bits at N = 1024, one call for arrays of more than 2**20."""
 
 
 __all__ = [
@@ -903,8 +903,11 @@ __all__ = [
     "DrawnAhead",
     "GilbertElliott",
     "MessageDrop",
+    "SparseFlipBlock",
     "config_fields",
     "poisson_hits",
+    "poisson_point_block",
+    "poisson_points",
     "received_bits",
     "uniform_below",
     "uniform_draws",
