@@ -428,25 +428,36 @@ def test_poisson_points_cover_every_power_of_two_piece_at_rate_p():
     assert_rate(int(hits[-1]), draws, p)  # the last entry is a piece of its own
 
 
+def points_by_definition(size, rates, rng, calls=1):
+    """The sparse sampler written out: every count first (call, process, piece), then every position from one
+    stream of 16-bit draws, each the low bits of its draw within its piece. Returns each call's positions, one array
+    per process."""
+    from wrappers.noise import power_of_two_pieces
+
+    pieces = power_of_two_pieces(size)
+    counts = [[[int(rng.poisson(-np.log1p(-q) * piece)) if q else 0 for _, piece in pieces] for q in rates]
+              for _ in range(calls)]
+    total = int(np.sum(counts))
+    draws = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total].astype(np.int64)
+    start, points = 0, []
+    for call_counts in counts:
+        points.append([])
+        for process_counts in call_counts:
+            process = []
+            for (offset, piece), count in zip(pieces, process_counts):
+                process.append(offset + draws[start : start + count] % piece)
+                start += count
+            points[-1].append(np.concatenate(process))
+    return points
+
+
 @pytest.mark.parametrize("size", [1, 80, 65_536, 81_920, 3 * 65_536 + 5])
 @pytest.mark.parametrize("rates", [(0.1,), (0.05, 0.0526), (0.0, 0.1), (0.2, 0.0, 0.03)])
 def test_poisson_points_are_the_draws_of_the_piece_by_piece_definition(size, rates):
-    """The fast path equals the sampler written out: a count per process and piece, then the positions of all of
-    them from one stream of 16-bit draws, each the low bits of its draw within its piece. So the stream (and every
-    seeded channel) stays as it was when the sampler is made faster."""
-    from wrappers.noise import poisson_points, power_of_two_pieces
+    """So the stream (and every seeded channel) stays as it was when the sampler is made faster."""
+    from wrappers.noise import poisson_points
 
-    reference_rng = np.random.default_rng(size)
-    segments = [(offset, piece, int(reference_rng.poisson(-np.log1p(-q) * piece)) if q else 0)
-                for q in rates for offset, piece in power_of_two_pieces(size)]
-    total = sum(count for *_, count in segments)
-    draws = reference_rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total].astype(np.int64)
-    expected, start = [], 0
-    for offset, piece, count in segments:
-        expected.append(offset + (draws[start : start + count] % piece))
-        start += count
-    per_process = len(segments) // len(rates)
-    expected = [np.concatenate(expected[i : i + per_process]) for i in range(0, len(segments), per_process)]
+    [expected] = points_by_definition(size, rates, np.random.default_rng(size))
     got = poisson_points(size, rates[0], np.random.default_rng(size), *rates[1:])
     got = got if len(rates) > 1 else [got]
     for g, e in zip(got, expected, strict=True):
@@ -520,24 +531,16 @@ def test_large_calls_through_drawn_ahead_keep_the_rates(p01, p10):
 
 
 def sparse_block_by_definition(model, bits_per_call, rng, calls):
-    """The bits of ``calls`` calls of a sparse BitFlip block written out: every count first (call, process, piece),
-    then every position from one stream of 16-bit draws, then each call's flips applied through dense masks."""
-    from wrappers.noise import power_of_two_pieces
-
+    """The bits of ``calls`` calls of a sparse BitFlip block written out: the positions of
+    :func:`points_by_definition`, then each call's flips applied through dense masks."""
     low, high = sorted((model.p01, model.p10))
     rates = (low,) if low == high else (low, 1 - (1 - high) / (1 - low))
-    pieces = power_of_two_pieces(bits_per_call.size)
-    counts = [[[int(rng.poisson(-np.log1p(-q) * piece)) for _, piece in pieces] for q in rates] for _ in range(calls)]
-    total = int(np.sum(counts))
-    draws = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total].astype(np.int64)
-    start, delivered = 0, []
-    for call_counts in counts:
+    delivered = []
+    for call_points in points_by_definition(bits_per_call.size, rates, rng, calls):
         masks = []
-        for process_counts in call_counts:
+        for process_points in call_points:
             mask = np.zeros(bits_per_call.size, dtype=bool)
-            for (offset, piece), count in zip(pieces, process_counts):
-                mask[offset + draws[start : start + count] % piece] = True
-                start += count
+            mask[process_points] = True
             masks.append(mask.reshape(bits_per_call.shape))
         received = bits_per_call.copy()
         if len(masks) == 2:  # the extra process turns the commoner kind into the other

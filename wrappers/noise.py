@@ -414,9 +414,7 @@ class BitFlip(ChannelNoise):
         """:meth:`ChannelNoise.received_once`; in the sparse regime it writes only the flipped positions."""
         if not self._sparse:
             return super().received_once(bits, rng, overwrite=overwrite)
-        received = writable_copy(bits, overwrite)
-        SparseFlipBlock(self, received.size, 1, rng).write(received.reshape(-1), 0)  # a block of one call
-        return received
+        return SparseFlipBlock(self, bits.size, 1, rng).deliver(bits, 0, overwrite=overwrite)  # a block of one call
 
     def write_flips(self, flat: np.ndarray, rarer: np.ndarray, extra: np.ndarray | None = None) -> None:
         """Deliver the sent bits of the flat bool array ``flat`` in place, given the sparse regime's positions.
@@ -445,11 +443,6 @@ class BitFlip(ChannelNoise):
         return f"BitFlip(p01={self.p01!r}, p10={self.p10!r})"
 
 
-def writable_copy(bits: np.ndarray, overwrite: bool) -> np.ndarray:
-    """``bits`` itself when ``overwrite`` allows it and a flat view of it writes through, else a C-ordered copy."""
-    return bits if overwrite and bits.flags.c_contiguous and bits.flags.writeable else bits.copy()
-
-
 class SparseFlipBlock:
     """The flipped positions of a sparse :class:`BitFlip` for ``calls`` calls on ``size`` bits, drawn in one go.
 
@@ -465,9 +458,7 @@ class SparseFlipBlock:
 
     Example:
         >>> block = SparseFlipBlock(BitFlip(1e-9), 8, 2, np.random.default_rng(0))
-        >>> flat = np.array([True, False] * 4)
-        >>> block.write(flat, 1)
-        >>> flat.tolist()  # at p = 1e-9 nothing flips
+        >>> block.deliver(np.array([True, False] * 4), 1).tolist()  # at p = 1e-9 nothing flips
         [True, False, True, False, True, False, True, False]
     """
 
@@ -482,9 +473,16 @@ class SparseFlipBlock:
         cuts = [self._bounds[c * processes : (c + 1) * processes + 1] for c in range(self.calls)]
         self._positions = [tuple(self._points[start:end] for start, end in itertools.pairwise(c)) for c in cuts]
 
-    def write(self, flat: np.ndarray, call: int) -> None:
-        """Deliver call ``call``'s flips into the flat bool array ``flat`` (of ``size`` bits), in place."""
-        self.model.write_flips(flat, *self._positions[call])
+    def deliver(self, bits: np.ndarray, call: int, *, overwrite: bool = False) -> np.ndarray:
+        """What arrives for the bool array ``bits`` (of ``size`` bits) under call ``call``'s flips.
+
+        With ``overwrite`` the flips are written into ``bits`` itself when a flat view of it writes through (C-ordered
+        and writeable); otherwise, and always without it, into a C-ordered copy, which is returned.
+        """
+        writable = overwrite and bits.flags.c_contiguous and bits.flags.writeable
+        received = bits if writable else bits.copy()
+        self.model.write_flips(received.reshape(-1), *self._positions[call])
+        return received
 
     def __getstate__(self) -> dict:
         return {name: value for name, value in self.__dict__.items() if name != "_positions"}  # views: rebuilt
@@ -862,9 +860,7 @@ class DrawnAhead(ChannelNoise):
         self._next = index + 1
         if self._sparse is None:
             return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this path
-        received = writable_copy(bits, overwrite)
-        self._sparse.write(received.reshape(-1), index)
-        return received
+        return self._sparse.deliver(bits, index, overwrite=overwrite)
 
     def _draw_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
         """Draw the masks of a new block of calls on bits of ``shape``; returns the first call's index, 0."""
