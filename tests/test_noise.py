@@ -520,10 +520,10 @@ def test_overwrite_delivers_the_same_bits_in_place_and_otherwise_leaves_the_inpu
 @pytest.mark.parametrize("p01, p10", [(0.1, 0.05), (0.02, 0.01), (0.25, 0.25)])
 def test_large_calls_through_drawn_ahead_keep_the_rates(p01, p10):
     noise = DrawnAhead(BitFlip(p01, p10))
-    bits = random_bits((1024, 2, 1, 40), seed=6)
+    bits = random_bits((4096, 2, 1, 40), seed=6)
     rng = np.random.default_rng(7)
     flipped = np.stack([noise(bits, rng) != bits for _ in range(20)])
-    assert noise.calls_left == -20 % (SPARSE_BLOCK_BITS // bits.size)  # two blocks of positions, 12 calls each
+    assert SPARSE_BLOCK_BITS // bits.size == 12 and noise.calls_left == 4  # two blocks of positions
     assert_rate(np.count_nonzero(flipped & ~bits), 20 * np.count_nonzero(~bits), p01)
     assert_rate(np.count_nonzero(flipped & bits), 20 * np.count_nonzero(bits), p10)
     for kind in (bits, ~bits):  # within one kind of sent bit (their rates differ), calls are independent
@@ -553,8 +553,8 @@ def sparse_block_by_definition(model, bits_per_call, rng, calls):
 
 @pytest.mark.parametrize("model", [BitFlip(0.1, 0.05), BitFlip(0.01, 0.2), BitFlip(0.02)], ids=repr)
 def test_sparse_blocks_deliver_the_draws_of_their_definition(model):
-    """Across two blocks of positions (12 calls of 81,920 bits each)."""
-    bits = random_bits((1024, 2, 1, 40), seed=31)
+    """Across two blocks of positions (12 calls of 327,680 bits each)."""
+    bits = random_bits((4096, 2, 1, 40), seed=31)
     calls_per_block = SPARSE_BLOCK_BITS // bits.size
     ahead, rng, reference_rng = DrawnAhead(model, 1 << 16), np.random.default_rng(32), np.random.default_rng(32)
     expected = [
@@ -569,12 +569,12 @@ def test_sparse_blocks_deliver_the_draws_of_their_definition(model):
 def test_sparse_blocks_continue_identically_after_pickling_mid_block():
     import pickle
 
-    bits = random_bits((1024, 2, 1, 40), seed=33)
+    bits = random_bits((4096, 2, 1, 40), seed=33)
     ahead, rng = DrawnAhead(BitFlip(0.1, 0.05), 1 << 16), np.random.default_rng(34)
     for _ in range(5):
         ahead(bits, rng)
     clone, clone_rng = pickle.loads(pickle.dumps((ahead, rng)))
-    assert clone.calls_left == ahead.calls_left == 7
+    assert clone.calls_left == ahead.calls_left == SPARSE_BLOCK_BITS // bits.size - 5 == 7
     for _ in range(20):  # past the block boundary
         np.testing.assert_array_equal(clone(bits, clone_rng), ahead(bits, rng))
 

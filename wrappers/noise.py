@@ -127,28 +127,33 @@ def poisson_points(size: int, p: float, rng: np.random.Generator, *more: float) 
         >>> round(np.unique(hits).size / 100_000, 2)
         0.1
     """
-    points, bounds = poisson_point_block(size, (p, *more), 1, rng)
+    draws, bounds = poisson_point_draws(size, (p, *more), 1, rng)
+    points = placed_points(draws, bounds, size)
+    points %= size  # the last piece's positions are placed as indices from the end
     if not more:
         return points
-    return [points[start:end] for start, end in itertools.pairwise(bounds)]
+    pieces = len(power_of_two_pieces(size))
+    return [points[start:end] for start, end in itertools.pairwise(bounds[::pieces])]
 
 
-def poisson_point_block(
+def poisson_point_draws(
     size: int, probabilities: tuple[float, ...], calls: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, list[int]]:
-    """:func:`poisson_points` of every process in ``probabilities`` for ``calls`` arrays of ``size`` entries at once.
+    """The draws of :func:`poisson_points` for every process in ``probabilities`` and ``calls`` arrays of ``size``
+    entries at once, not yet placed in their pieces (:func:`placed_points` places them).
 
-    All counts are drawn first, call by call, process by process, piece by piece, then all positions in one draw, in
-    the same order; for one call these are exactly :func:`poisson_points`' draws.
+    All counts are drawn first, call by call, process by process, piece by piece, then all points in one draw of
+    16-bit words, in the same order; for one call these are exactly :func:`poisson_points`' draws.
 
     Returns:
-        ``(points, bounds)``: the positions of process ``q`` in call ``c`` are
-        ``points[bounds[i] : bounds[i + 1]]`` with ``i = c * len(probabilities) + q``.
+        ``(draws, bounds)``: uint16 draws, and the bounds of their segments: segment ``j`` (``draws[bounds[j] :
+        bounds[j + 1]]``) holds the points of piece ``j % P`` (``P = len(power_of_two_pieces(size))``) of process
+        ``(j // P) % Q`` in call ``j // (P * Q)``, with ``Q = len(probabilities)``.
 
     Example:
-        >>> points, bounds = poisson_point_block(1000, (0.1, 0.02), 3, np.random.default_rng(0))
-        >>> len(bounds), bounds[-1] == points.size, int(points.max()) < 1000
-        (7, True, True)
+        >>> draws, bounds = poisson_point_draws(1000, (0.1, 0.02), 3, np.random.default_rng(0))
+        >>> len(bounds), bounds[-1] == draws.size, draws.dtype
+        (37, True, dtype('uint16'))
     """
     pieces = power_of_two_pieces(size)
     means = [-math.log1p(-q) * piece for q in probabilities for _, piece in pieces]
@@ -156,20 +161,57 @@ def poisson_point_block(
         counts = [int(rng.poisson(mean)) if mean else 0 for mean in means]  # a mean of 0 draws nothing
     else:  # the array form draws as the scalar calls do, one after the other, and nothing for a mean of 0
         counts = rng.poisson(np.tile(means, calls)).tolist()
-    segments = list(itertools.accumulate(counts, initial=0))
-    total = segments[-1]
-    points = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total].astype(np.intp)
-    moved = [(i, offset, piece) for i, (offset, piece) in enumerate(pieces * len(probabilities))
-             if offset or piece < 1 << 16]  # the first piece of 2**16 entries: its draws are its positions
-    per_call = len(means)
-    for call in range(calls):
-        for i, offset, piece in moved:
-            hits = points[segments[call * per_call + i] : segments[call * per_call + i + 1]]
-            if piece < 1 << 16:
-                hits &= piece - 1
-            if offset:
-                hits += offset
-    return points, segments[:: len(pieces)]
+    bounds = list(itertools.accumulate(counts, initial=0))
+    total = bounds[-1]
+    return rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total], bounds
+
+
+def placed_points(draws: np.ndarray, bounds: list[int], size: int) -> np.ndarray:
+    """The points of the segments ``bounds`` of :func:`poisson_point_draws`' ``draws`` (whole calls, or whole
+    processes of a call) placed in their pieces of ``[0, size)``: a new ``intp`` array.
+
+    A point of a piece is the low bits of its draw plus the piece's offset. The last piece's points are placed as
+    indices from the end instead (``-piece + low bits``, one ``|`` with ``-piece``), which numpy's indexing reads as
+    the same entries: ``points % size`` gives the positions in ``[0, size)``.
+
+    Example:
+        >>> draws, bounds = poisson_point_draws(81_920, (0.1,), 1, np.random.default_rng(0))
+        >>> points = placed_points(draws, bounds, 81_920)
+        >>> int(points.min()) >= -16_384, int(points.max()) < 65_536
+        (True, True)
+    """
+    first = bounds[0]
+    points = draws[first : bounds[-1]].astype(np.intp)
+    placements = _piece_placements(size)
+    for j, (start, end) in enumerate(itertools.pairwise(bounds)):
+        placement = placements[j % len(placements)]
+        if placement is None or start == end:
+            continue
+        from_end, low_bits, offset = placement
+        hits = points[start - first : end - first]
+        if from_end:
+            hits |= from_end
+        if low_bits:
+            hits &= low_bits
+        if offset:
+            hits += offset
+    return points
+
+
+@functools.lru_cache(maxsize=64)
+def _piece_placements(size: int) -> tuple[tuple[int, int, int] | None, ...]:
+    """How :func:`placed_points` places a draw in each piece of ``size``: None for the first 2**16 entries, whose
+    draws are their points, else ``(from_end, low_bits, offset)``, each applied when nonzero: ``| from_end``
+    (``-piece``, for the last piece), ``& low_bits`` (pieces under 2**16), ``+ offset``."""
+    placements = []
+    for offset, piece in power_of_two_pieces(size):
+        if offset == 0 and piece == 1 << 16:
+            placements.append(None)
+        elif offset + piece == size:
+            placements.append((-piece, 0, 0))
+        else:
+            placements.append((0, piece - 1 if piece < 1 << 16 else 0, offset))
+    return tuple(placements)
 
 
 @functools.lru_cache(maxsize=64)
@@ -446,9 +488,10 @@ class BitFlip(ChannelNoise):
 class SparseFlipBlock:
     """The flipped positions of a sparse :class:`BitFlip` for ``calls`` calls on ``size`` bits, drawn in one go.
 
-    One :func:`poisson_point_block` draw for all calls: the Poisson counts and the 16-bit draws of a call at N = 1024
+    One :func:`poisson_point_draws` draw for all calls: the Poisson counts and the 16-bit draws of a call at N = 1024
     cost a few numpy calls each, which a block shares out. Each call's positions are the model's processes at their
-    exact rates, independent of every other call's.
+    exact rates, independent of every other call's. The block keeps the 16-bit draws (a quarter of the memory of
+    indices) and places a call's points when it delivers the call.
 
     Args:
         model: a BitFlip in its sparse regime.
@@ -464,14 +507,9 @@ class SparseFlipBlock:
 
     def __init__(self, model: BitFlip, size: int, calls: int, rng: np.random.Generator) -> None:
         self.model, self.size, self.calls = model, size, calls
-        self._points, self._bounds = poisson_point_block(size, model.position_probabilities, calls, rng)
-        self._split()
-
-    def _split(self) -> None:
-        """Each call's positions, one view per process."""
-        processes = len(self.model.position_probabilities)
-        cuts = [self._bounds[c * processes : (c + 1) * processes + 1] for c in range(self.calls)]
-        self._positions = [tuple(self._points[start:end] for start, end in itertools.pairwise(c)) for c in cuts]
+        self._draws, self._bounds = poisson_point_draws(size, model.position_probabilities, calls, rng)
+        self._per_process = len(power_of_two_pieces(size))
+        self._per_call = self._per_process * len(model.position_probabilities)
 
     def deliver(self, bits: np.ndarray, call: int, *, overwrite: bool = False) -> np.ndarray:
         """What arrives for the bool array ``bits`` (of ``size`` bits) under call ``call``'s flips.
@@ -479,17 +517,16 @@ class SparseFlipBlock:
         With ``overwrite`` the flips are written into ``bits`` itself when a flat view of it writes through (C-ordered
         and writeable); otherwise, and always without it, into a C-ordered copy, which is returned.
         """
-        writable = overwrite and bits.flags.c_contiguous and bits.flags.writeable
-        received = bits if writable else bits.copy()
-        self.model.write_flips(received.reshape(-1), *self._positions[call])
+        first = call * self._per_call
+        bounds = self._bounds[first : first + self._per_call + 1]
+        points = placed_points(self._draws, bounds, self.size)
+        received = bits if overwrite and bits.flags.c_contiguous and bits.flags.writeable else bits.copy()
+        if self._per_call == self._per_process:
+            self.model.write_flips(received.reshape(-1), points)
+        else:
+            cut = bounds[self._per_process] - bounds[0]
+            self.model.write_flips(received.reshape(-1), points[:cut], points[cut:])
         return received
-
-    def __getstate__(self) -> dict:
-        return {name: value for name, value in self.__dict__.items() if name != "_positions"}  # views: rebuilt
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._split()
 
 
 class MessageDrop(ChannelNoise):
@@ -786,10 +823,10 @@ class DrawnAhead(ChannelNoise):
         (2, 1, 40)
         >>> noise.calls_left
         101
-        >>> noise(np.zeros((1024, 2, 1, 40), dtype=bool), rng).shape  # the positions of 12 calls of 81,920 bits
+        >>> noise(np.zeros((1024, 2, 1, 40), dtype=bool), rng).shape  # the positions of 51 calls of 81,920 bits
         (1024, 2, 1, 40)
         >>> noise.calls_left
-        11
+        50
     """
 
     def __init__(self, model: ChannelNoise, block_bits: int = 8192) -> None:
@@ -885,9 +922,10 @@ class DrawnAhead(ChannelNoise):
         return f"DrawnAhead({self.model!r}, block_bits={self.block_bits})"
 
 
-SPARSE_BLOCK_BITS = 1 << 20
+SPARSE_BLOCK_BITS = 1 << 22
 """Bits' worth of calls whose flip positions :class:`DrawnAhead` draws at once for arrays over half its
-``block_bits``: 12 calls of the batched face's 81,920 bits at N = 1024, one call for arrays of more than 2**20."""
+``block_bits``: 51 calls of the batched face's 81,920 bits at N = 1024 (a block of ~0.9 MB of 16-bit draws at
+p = 0.1), 3 calls at N = 16384, one call for arrays of more than 2**22."""
 
 
 __all__ = [
@@ -901,8 +939,9 @@ __all__ = [
     "MessageDrop",
     "SparseFlipBlock",
     "config_fields",
+    "placed_points",
     "poisson_hits",
-    "poisson_point_block",
+    "poisson_point_draws",
     "poisson_points",
     "received_bits",
     "uniform_below",

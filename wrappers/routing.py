@@ -304,10 +304,10 @@ def deliver(
     if not isinstance(sent, np.ndarray) or sent.dtype != np.bool_:
         raise TypeError(f"sent must be a bool numpy array, got {type(sent).__name__} {getattr(sent, 'dtype', '')}")
     *leading, num_agents, bits = sent.shape
-    clean = _routed(sent).reshape(*leading, num_agents, (num_agents - 1) * bits)
-    if noise is None and sender_active is None:
-        return clean
-    return corrupt(clean, bits, noise, rng, distance, sender_active, overwrite=True)  # clean is our own copy
+    links = _routed(sent).reshape(*leading, num_agents, num_agents - 1, bits)
+    if noise is not None or sender_active is not None:  # the routed copy is ours to overwrite
+        links = corrupt_links(links, noise, rng, distance, sender_active, overwrite=True)
+    return links.reshape(*leading, num_agents, (num_agents - 1) * bits)
 
 
 def corrupt(
