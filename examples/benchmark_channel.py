@@ -7,7 +7,8 @@ prints env-steps per CPU-second, µs per step and the ratios to the plain env (i
 the noisy PettingZoo face and >= 0.6 of the plain batched env for the noisy batched face at N = 1024).
 
 The last batched line is a floor, not a channel: the same noisy face with its flip positions drawn before the run
-and served again and again (:class:`PredrawnBitFlip`), so that a step pays for writing the flips but draws nothing.
+and served again and again (:class:`PredrawnBitFlip`), so that a step pays for placing its points and writing the
+flips but draws nothing.
 
     python -m examples.benchmark_channel
     python -m examples.benchmark_channel --steps 50000 --repeats 5 --num-envs 1024
@@ -48,9 +49,9 @@ class PredrawnBitFlip(BitFlip):
     """A BitFlip whose one block of flip positions is drawn at construction and served for every block after.
 
     The channel runs its own code path (:class:`wrappers.noise.DrawnAhead` asks for a block every
-    :data:`wrappers.noise.SPARSE_BLOCK_BITS` bits' worth of calls and writes each call's flips), but nothing is drawn
-    while it runs: the time of the flips' gathers and scatters alone, the floor of any exact sampler. The flips
-    repeat every block, so this is a benchmark, not a channel.
+    :data:`wrappers.noise.SPARSE_BLOCK_BITS` bits' worth of calls, places each call's points and writes its flips),
+    but nothing is drawn while it runs: the time of placing the points and of the flips' gathers and scatters alone,
+    the floor of this sampler. The flips repeat every block, so this is a benchmark, not a channel.
 
     Args:
         p01, p10: as for BitFlip (in its sparse regime).
