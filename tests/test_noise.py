@@ -552,9 +552,11 @@ def sparse_block_by_definition(model, bits_per_call, rng, calls):
 
 
 @pytest.mark.parametrize("model", [BitFlip(0.1, 0.05), BitFlip(0.01, 0.2), BitFlip(0.02)], ids=repr)
-def test_sparse_blocks_deliver_the_draws_of_their_definition(model):
-    """Across two blocks of positions (12 calls of 327,680 bits each)."""
-    bits = random_bits((4096, 2, 1, 40), seed=31)
+@pytest.mark.parametrize("shape", [(4096, 2, 1, 40), (1024, 2, 1, 40), (1000, 3, 2, 40)], ids=str)
+def test_sparse_blocks_deliver_the_draws_of_their_definition(model, shape):
+    """Across two blocks of positions, on 5 whole pieces, on 65,536 + 16,384 bits (the last piece placed from the
+    end) and on 240,000 bits (three whole pieces, then pieces placed by offset and a last one from the end)."""
+    bits = random_bits(shape, seed=31)
     calls_per_block = SPARSE_BLOCK_BITS // bits.size
     ahead, rng, reference_rng = DrawnAhead(model, 1 << 16), np.random.default_rng(32), np.random.default_rng(32)
     expected = [
