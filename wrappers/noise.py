@@ -521,11 +521,9 @@ class SparseFlipBlock:
         bounds = self._bounds[first : first + self._per_call + 1]
         points = placed_points(self._draws, bounds, self.size)
         received = bits if overwrite and bits.flags.c_contiguous and bits.flags.writeable else bits.copy()
-        if self._per_call == self._per_process:
-            self.model.write_flips(received.reshape(-1), points)
-        else:
-            cut = bounds[self._per_process] - bounds[0]
-            self.model.write_flips(received.reshape(-1), points[:cut], points[cut:])
+        cut = bounds[self._per_process] - bounds[0]  # the rarer flips, then (asymmetric models) the extra ones
+        extra = points[cut:] if self._per_call > self._per_process else None
+        self.model.write_flips(received.reshape(-1), points[:cut], extra)
         return received
 
 
