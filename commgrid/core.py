@@ -1011,25 +1011,23 @@ class GridWorld(ABC):
         world = self._scalar
         if world is None:
             world = self._scalar = self._single_world()
-        pos = world.pos
+        pos, pos_view = world.pos, world.pos_view
         prev = pos.copy()
-        moves, obstacles = world.tables.moves, world.obstacles
-        for i, action in enumerate(actions):
+        tables, obstacles = world.tables, world.obstacles
+        moves, table, base = tables.moves, tables.rewards, tables.code_base
+        agent_rewards = []
+        # an agent's cell is final after its own turn, so its reward and position are written there
+        for i, (action, offset) in enumerate(zip(actions, world.offsets)):
             here = pos[i]
             target = moves[here * NUM_ACTIONS + action]
-            if target != here and target not in pos and target not in obstacles:
-                pos[i] = target
-        table, base = world.tables.rewards, world.tables.code_base
-        agent_rewards = [table[base[p] + a + a + (p != q) + offset]
-                         for p, q, a, offset in zip(prev, pos, actions, world.offsets)]
+            moved = target != here and target not in pos and target not in obstacles
+            if moved:
+                pos[i] = pos_view[i] = target
+            agent_rewards.append(table[base[here] + action + action + moved + offset])
         world.steps = steps = world.steps + 1
         world.steps_view[0] = steps
         terminated = pos == world.goal
         truncated = steps >= self.max_cycles and not terminated
-        pos_view = world.pos_view
-        for i, (p, q) in enumerate(zip(prev, pos)):
-            if p != q:
-                pos_view[i] = q
         self._write_step_obs_one(prev, pos, world)
         return agent_rewards, team_reward(agent_rewards), terminated, truncated
 
