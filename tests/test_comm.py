@@ -434,6 +434,30 @@ def test_every_message_dtype_delivers_the_same_bits(dtype):
     assert observations["walker_2"]["messages"].dtype == np.int8
 
 
+@pytest.mark.parametrize("noise", [None, BitFlip(0.1, 0.05), GilbertElliott(0.2, 0.3, 0.05, 0.5)], ids=repr)
+def test_every_message_form_takes_the_same_draws_into_writable_arrays(noise):
+    """1-byte arrays (read as bytes), wider integers and lists (stacked), and steps after a sender has left (checked
+    agent by agent) deliver the same bits from the same seed, each step into a writable int8 array of its own."""
+    forms = [lambda m: m.astype(np.int8), lambda m: m.astype(bool), lambda m: m.astype(np.int64), lambda m: m.tolist()]
+    runs = []
+    for form in forms:
+        env = CommChannel(LineWalk(num_agents=3, max_cycles=100), 8, noise=noise)
+        env.reset(seed=5, options={"positions": [3, 0, 8], "goals": [4, 5, 6]})
+        rng, delivered = np.random.default_rng(6), []
+        for t in range(60):
+            moves = {agent: 2 if t == 30 and agent == "walker_0" else 0 for agent in env.agents}  # walker_0 leaves
+            messages = {agent: form(m) for agent, m in random_messages(env, rng).items()}
+            observations, *_ = env.step(comm_actions(messages, moves))
+            for obs in observations.values():
+                assert obs["messages"].dtype == np.int8 and obs["messages"].flags.writeable
+            observations["walker_1"]["messages"][:] = 7  # the agent's own array: changing it changes nothing else
+            assert observations["walker_2"]["messages"].max() <= 1
+            delivered.append((observations["walker_2"]["messages"].tolist(), env.last_corrupted_bits.tolist()))
+        assert env.agents == ["walker_1", "walker_2"]
+        runs.append(delivered)
+    assert all(run == runs[0] for run in runs[1:])
+
+
 def test_corrupted_bits_count_rows_longer_than_255_bits():
     env = CommChannel(LineWalk(num_agents=3), 200, noise=BitFlip(1.0), count_corrupted=True)
     env.reset(seed=0)

@@ -385,6 +385,36 @@ def test_drawn_ahead_passes_stateful_models_through():
     assert not ahead.memoryless and DrawnAhead(DistanceBitFlip(0.1, 0.2, 1)).requires_distance
 
 
+@pytest.mark.parametrize(
+    "make_model",
+    [lambda: BitFlip(0.1, 0.05), lambda: MessageDrop(0.2) | BitFlip(0.3), lambda: GilbertElliott(0.2, 0.3, 0.05, 0.5)],
+    ids=["bitflip", "drop-bitflip", "gilbert-elliott"],
+)
+def test_received_bytes_delivers_what_the_array_call_does(make_model):
+    """Calls on bytes and on arrays, mixed, deliver what array calls alone do from the same draws: across blocks,
+    for a new shape, after a reseed and for calls too large for masks; a stateful model is passed through."""
+    on_arrays, mixed = DrawnAhead(make_model(), block_bits=800), DrawnAhead(make_model(), block_bits=800)
+    if on_arrays.memoryless:
+        shapes = [(2, 1, 40)] * 25 + [(3, 2, 8)] * 10 + [(2, 1, 40)] * 5 + [(4, 3, 200)] * 2
+    else:
+        shapes = [(2, 1, 40)] * 40
+    for ahead in (on_arrays, mixed):
+        ahead.reset(np.random.default_rng(41), (2, 1))
+    rng_arrays, rng_mixed = np.random.default_rng(42), np.random.default_rng(42)
+    for t, shape in enumerate(shapes):
+        if t == 31:  # reseeded (the next call is on bytes): both restart their streams
+            rng_arrays, rng_mixed = np.random.default_rng(43), np.random.default_rng(43)
+        bits = random_bits(shape, seed=40 + t)
+        expected = on_arrays(bits, rng_arrays)
+        if t % 3:
+            received = mixed.received_bytes(bits.tobytes(), shape, rng_mixed)
+            assert type(received) is bytes
+            np.testing.assert_array_equal(np.frombuffer(received, np.bool_).reshape(shape), expected)
+        else:
+            np.testing.assert_array_equal(mixed(bits, rng_mixed), expected)
+    assert on_arrays.calls_left == mixed.calls_left
+
+
 def test_drawn_ahead_refuses_bad_arguments():
     with pytest.raises(TypeError, match="ChannelNoise"):
         DrawnAhead("BitFlip")

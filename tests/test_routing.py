@@ -9,6 +9,7 @@ from wrappers.routing import (
     corrupt_links,
     deliver,
     flatten_links,
+    join_on_links,
     link_distance,
     route,
     sender_index,
@@ -125,6 +126,16 @@ def test_stacking_separate_messages_on_links_equals_routing_them(num_agents):
     np.testing.assert_array_equal(stacked.reshape(num_agents, num_agents - 1, 6), route(np.array(messages)))
     with pytest.raises(ValueError, match="at least 2 agents, got 1"):
         stack_on_links(messages[:1])
+
+
+@pytest.mark.parametrize("num_agents", [2, 3, 5])
+def test_joining_message_bytes_on_links_equals_stacking_the_messages(num_agents):
+    rng = np.random.default_rng(6)
+    messages = [(rng.random(6) < 0.5).astype(np.int8) for _ in range(num_agents)]
+    joined = join_on_links([message.tobytes() for message in messages])
+    assert joined == stack_on_links(messages).tobytes()
+    with pytest.raises(ValueError, match="at least 2 agents, got 1"):
+        join_on_links([messages[0].tobytes()])
 
 
 @pytest.mark.parametrize("num_agents", [2, 3, 4])

@@ -7,9 +7,11 @@
 It works on any ``ParallelEnv`` whose agents share one observation space and one action space. Timing: what agent
 ``i`` sends at step ``t`` is in the observations that step ``t`` returns, so receivers act on it at ``t+1``; after
 ``reset`` every received message is zeros. A sender that did not act in a step (it has left ``env.agents``) fills
-its slots with zeros. Routing and noise go through :mod:`wrappers.routing` (:func:`~wrappers.routing.stack_on_links`,
-:func:`~wrappers.routing.corrupt_links`), the functions the batched face's :func:`~wrappers.routing.deliver` uses too,
-and the noise generator is derived from the reset seed by :func:`~wrappers.routing.channel_generator`, as there.
+its slots with zeros. Routing and noise go through :mod:`wrappers.routing` (:func:`~wrappers.routing.join_on_links`
+or :func:`~wrappers.routing.stack_on_links`, then :func:`~wrappers.routing.corrupt_links` or, on the links' bytes,
+:meth:`wrappers.noise.DrawnAhead.received_bytes`), the routing and draws the batched face's
+:func:`~wrappers.routing.deliver` uses too, and the noise generator is derived from the reset seed by
+:func:`~wrappers.routing.channel_generator`, as there.
 
 Distance protocol: a noise model with ``requires_distance`` (e.g. :class:`wrappers.noise.DistanceBitFlip`) needs the
 base env (``env.unwrapped``) to provide ``agent_positions() -> Mapping[agent, (row, col)]`` giving, after each step,
@@ -62,6 +64,7 @@ from wrappers.routing import (
     channel_generator,
     check_distance_metric,
     corrupt_links,
+    join_on_links,
     link_distance,
     route,
     stack_on_links,
@@ -269,8 +272,9 @@ class CommChannel(_ChannelWrapper):
         self._link_bits_shape = (*self._link_shape, message_bits)
         self._row_shape = (len(agents), (len(agents) - 1) * message_bits)
         self._stacked_shape = (len(agents) * (len(agents) - 1), message_bits)
-        self._links = np.zeros(self._link_bits_shape, dtype=bool)  # noise-free, of the last step
-        self._received = self._links  # what was delivered in the last step (the same array when noise-free)
+        self._message_shape = (message_bits,)
+        # the links of the last step as the C-ordered bytes of a bool (K, K-1, bits) array: noise-free, and delivered
+        self._sent_links = self._received_links = bytes(int(np.prod(self._link_bits_shape)))
         self._senders = np.zeros(len(agents), dtype=bool)
         self._all_senders = np.ones(len(agents), dtype=bool)
         self._all_senders.setflags(write=False)
@@ -312,7 +316,11 @@ class CommChannel(_ChannelWrapper):
         return self._last_sent().astype(np.int8)
 
     def _last_sent(self) -> np.ndarray:
-        return unroute(self._links)
+        return unroute(self._as_links(self._sent_links))
+
+    def _as_links(self, link_bytes: bytes) -> np.ndarray:
+        """The links' bytes as a (read-only) bool ``(K, K-1, bits)`` array."""
+        return np.frombuffer(link_bytes, np.bool_).reshape(self._link_bits_shape)
 
     @property
     def last_senders(self) -> np.ndarray:
@@ -323,7 +331,7 @@ class CommChannel(_ChannelWrapper):
     def last_corrupted_bits(self) -> np.ndarray:
         """int ``(K,)``: per receiver, in ``possible_agents`` order, the bits of the last step's received messages
         that differ from the sent ones (zeros after reset, and always for a noise-free channel)."""
-        return np.count_nonzero(self._received ^ self._links, axis=(1, 2))
+        return np.count_nonzero(self._as_links(self._received_links) ^ self._as_links(self._sent_links), axis=(1, 2))
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Reset the inner env and, with noise, (re)seed the channel's generator and reset the noise model.
@@ -348,12 +356,12 @@ class CommChannel(_ChannelWrapper):
         if self._noise is not None:
             self._rng = channel_generator(seed, self._rng)
             self._noise.reset(self._rng, self._link_shape)
-        self._links = self._received = np.zeros(self._link_bits_shape, dtype=bool)
+        self._sent_links = self._received_links = bytes(len(self._sent_links))
         self._senders = np.zeros(self._senders.shape, dtype=bool)
         self._was_reset = True
         if self.count_corrupted:
             infos = self._with_counts(infos, observations)
-        return self._with_messages(observations, self._links), infos
+        return self._with_messages(observations, self._received_links), infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
         """Step the inner env with the ``"action"`` parts and deliver the ``"message"`` parts (through the noise).
@@ -383,58 +391,83 @@ class CommChannel(_ChannelWrapper):
         live_agents = self.env.agents
         parts = self._split_every_action(actions, live_agents)
         if parts is None:  # not one valid action per possible agent: check one by one, which also names the error
-            parts = self._split_some_actions(actions, live_agents)
-        inner_actions, links, senders = parts
-        observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
-        self._links, self._senders = links, self._all_senders if senders is None else senders
-        if self._noise is None:
-            received = links
+            inner_actions, sent, senders = self._split_some_actions(actions, live_agents)
         else:
-            distance = self._link_distances(observations, senders) if self._requires_distance else None
-            received = corrupt_links(links, self._noise, self._rng, distance, senders)
-        self._received = received
+            (inner_actions, sent), senders = parts, None
+        observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
+        if senders is None:
+            self._senders = self._all_senders
+            if self._noise is None:
+                received = sent
+            elif self._requires_distance:
+                received = self._corrupted(sent, observations, senders)
+            else:  # the common noisy case, on the links' bytes
+                received = self._noise.received_bytes(sent, self._link_bits_shape, self._rng)
+        else:
+            self._senders = senders
+            received = sent if self._noise is None else self._corrupted(sent, observations, senders)
+        self._sent_links, self._received_links = sent, received
         if self.count_corrupted:
             infos = self._with_counts(infos, observations)
         return self._with_messages(observations, received), rewards, terminations, truncations, infos
 
-    def _split_every_action(
-        self, actions: Mapping[Any, Any], live_agents: list
-    ) -> tuple[dict, np.ndarray, None] | None:
+    def _corrupted(self, sent: bytes, observations: Mapping[Any, Any], senders: np.ndarray | None) -> bytes:
+        """The links' bytes after the noise, through :func:`wrappers.routing.corrupt_links` (which also silences
+        absent senders): for noise that reads distances, or when some agent did not act."""
+        distance = self._link_distances(observations, senders) if self._requires_distance else None
+        return corrupt_links(self._as_links(sent), self._noise, self._rng, distance, senders).tobytes()
+
+    def _split_every_action(self, actions: Mapping[Any, Any], live_agents: list) -> tuple[dict, bytes] | None:
         """The fast path: every possible agent acts with a well-formed action; None otherwise.
 
-        The messages are stacked straight onto the links, so the one ``np.array`` that checks them also routes them.
-        The inner env gets the actions in ``possible_agents`` order.
+        Returns the inner env's actions, in ``possible_agents`` order, and the links' bytes. When every message is a
+        bool, int8 or uint8 numpy array of ``message_bits`` (its bytes are its bits), their bytes go straight onto
+        the links (:func:`wrappers.routing.join_on_links`) and one ``translate`` checks them all; other messages
+        (lists, wider integers) are stacked onto the links by one ``np.array``, which checks them as integers.
         """
         agents = self._agents
         if len(actions) != len(agents) or len(live_agents) != len(agents):
             return None
-        inner_actions, messages = {}, []
+        inner_actions, chunks = {}, []
+        message_shape = self._message_shape
         try:
             for agent in agents:
                 action = actions[agent]
                 if type(action) is not dict or len(action) != 2:
                     return None
                 inner_actions[agent] = action["action"]
-                messages.append(action["message"])
+                message = action["message"]
+                if chunks is None:
+                    continue
+                if type(message) is np.ndarray and message.shape == message_shape and message.dtype.char in "?bB":
+                    chunks.append(message.tobytes())  # bool, int8 or uint8: one byte per bit
+                else:
+                    chunks = None
+        except KeyError:  # the slow path names the missing key
+            return None
+        if chunks is None:
+            sent = self._stacked_links([actions[agent]["message"] for agent in agents])
+        else:
+            sent = join_on_links(chunks)
+            if sent.translate(None, _ZERO_ONE_BYTES):  # a byte other than 0 and 1
+                return None
+        return None if sent is None else (inner_actions, sent)
+
+    def _stacked_links(self, messages: list) -> bytes | None:
+        """The links' bytes from messages stacked onto the links (:func:`wrappers.routing.stack_on_links`), or None
+        if they are ragged, of the wrong shape, not integers or not all 0 and 1 (the slow path says which)."""
+        try:
             links = stack_on_links(messages)
-        except (KeyError, TypeError, ValueError):  # a missing key, or ragged or not numeric: the slow path says which
+        except (TypeError, ValueError):
             return None
         if links.shape != self._stacked_shape:
             return None
-        dtype = links.dtype
-        if dtype.itemsize == 1 and dtype.kind in "biu":  # the common case, checked without a numpy call
-            if links.tobytes().translate(None, _ZERO_ONE_BYTES):
-                return None
-            # np.array made ``links`` afresh, so it is C-contiguous and its bytes can be read as bool links directly
-            return inner_actions, np.ndarray(self._link_bits_shape, np.bool_, links), None
         clean = _as_bits(links)
-        if clean is None:
-            return None
-        return inner_actions, clean.reshape(self._link_bits_shape), None
+        return None if clean is None else clean.tobytes()
 
     def _split_some_actions(
         self, actions: Mapping[Any, Any], live_agents: list
-    ) -> tuple[dict, np.ndarray, np.ndarray]:
+    ) -> tuple[dict, bytes, np.ndarray]:
         sent = np.zeros((len(self._agents), self.message_bits), dtype=bool)
         senders = np.zeros(self._senders.shape, dtype=bool)
         inner_actions = {}
@@ -444,7 +477,7 @@ class CommChannel(_ChannelWrapper):
             index = self._agent_index[agent]
             inner_actions[agent], sent[index] = self._split_action(agent, action)
             senders[index] = True
-        return inner_actions, route(sent), senders
+        return inner_actions, route(sent).tobytes(), senders
 
     def _split_action(self, agent: Any, action: Any) -> tuple[Any, np.ndarray]:
         if not isinstance(action, Mapping):
@@ -487,9 +520,10 @@ class CommChannel(_ChannelWrapper):
             grid[self._agent_index[agent]] = position
         return link_distance(grid, self.distance_metric)
 
-    def _with_messages(self, observations: Mapping[Any, Any], received: np.ndarray) -> dict:
-        """Fresh ``{"observation", "messages"}`` dicts; each agent's messages are a view of its row of ``received``."""
-        rows = received.reshape(self._row_shape).view(np.int8)
+    def _with_messages(self, observations: Mapping[Any, Any], received: bytes) -> dict:
+        """Fresh ``{"observation", "messages"}`` dicts; each agent's messages are a view of its row of a new int8
+        array of the ``received`` links' bytes."""
+        rows = np.frombuffer(bytearray(received), np.int8).reshape(self._row_shape)
         index = self._agent_index
         nested = {}
         for agent, observation in observations.items():

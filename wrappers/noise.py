@@ -837,6 +837,7 @@ class DrawnAhead(ChannelNoise):
         self._shape: tuple[int, ...] | None = None
         self._rng: np.random.Generator | None = None
         self._if_zero = self._informative = np.zeros((0,), dtype=bool)
+        self._mask_bytes: tuple[bytes, bytes] | None = None  # both masks' bytes, made when received_bytes reads them
         self._sparse: SparseFlipBlock | None = None  # the block when it holds positions rather than masks
         self._next = self._calls = 0
 
@@ -897,6 +898,36 @@ class DrawnAhead(ChannelNoise):
             return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this path
         return self._sparse.deliver(bits, index, overwrite=overwrite)
 
+    def received_bytes(self, sent: bytes, shape: tuple[int, ...], rng: np.random.Generator) -> bytes:
+        """:meth:`__call__` on bytes: what arrives for the bits whose C-ordered bytes are ``sent``, as bytes.
+
+        ``sent`` holds one byte, 0 or 1, per bit of a bool array of ``shape`` (the caller checks both); the result is
+        the bytes of what ``__call__`` returns for that array from the same draws, so the two may be mixed from call to
+        call. On one world's links (80 bits) numpy's per-call cost is most of a call: here a block of masks serves
+        each call as two slices of its bytes read as integers, where ``&`` and ``^`` act on every byte at once. A call
+        that a block of masks does not serve (a model that is not memoryless, or bits of more than half
+        ``block_bits``) goes through ``__call__``.
+
+        Example:
+            >>> noise, rng = DrawnAhead(BitFlip(1.0, 0.0)), np.random.default_rng(0)
+            >>> list(noise.received_bytes(bytes([0, 1, 1]), (1, 1, 3), rng))  # every 0 flips, no 1 does
+            [1, 1, 1]
+        """
+        if self._sparse is not None or not self.memoryless or len(sent) * 2 > self.block_bits:
+            return self(np.frombuffer(sent, np.bool_).reshape(shape), rng).tobytes()
+        index = self._next
+        if index == self._calls or rng is not self._rng or shape != self._shape:
+            index = self._draw_masks(shape, rng)
+        if self._mask_bytes is None:  # the block's first call on bytes
+            self._mask_bytes = (self._if_zero.tobytes(), self._informative.tobytes())
+        self._next = index + 1
+        size = len(sent)
+        start = index * size
+        if_zero_bytes, informative_bytes = self._mask_bytes
+        if_zero = int.from_bytes(if_zero_bytes[start : start + size], "little")
+        informative = int.from_bytes(informative_bytes[start : start + size], "little")
+        return (if_zero ^ (int.from_bytes(sent, "little") & informative)).to_bytes(size, "little")
+
     def _draw_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
         """Draw the masks of a new block of calls on bits of ``shape``; returns the first call's index, 0."""
         calls = max(1, self.block_bits // max(1, int(np.prod(shape))))
@@ -909,6 +940,7 @@ class DrawnAhead(ChannelNoise):
     ) -> int:
         """Make a new block current: ``calls`` calls on bits of ``shape`` from ``rng``; returns its first index, 0."""
         self._shape, self._rng, self._calls, self._next, self._sparse = shape, rng, calls, 0, sparse
+        self._mask_bytes = None
         if sparse is not None:
             self._if_zero = self._informative = np.zeros((0,), dtype=bool)  # let the last block of masks go
         return 0

@@ -9,9 +9,10 @@ Shapes, with ``K`` agents and ``B`` bits per message, over any leading (batch) d
 
 One implementation of the channel serves both faces: the batched face calls :func:`deliver` (route, then
 :func:`corrupt_links`), and the PettingZoo faces (:mod:`wrappers.comm`), which get one message per agent, route while
-stacking them (:func:`stack_on_links`, the same sender order) and then call :func:`corrupt_links`. Both draw the
-noise from the generator :func:`channel_generator` derives from the reset seed, so they deliver the same bits for the
-same seed.
+stacking them (:func:`stack_on_links`, or :func:`join_on_links` on their bytes: the same sender order) and then pass
+the links through the noise (:func:`corrupt_links`, or on the links' bytes
+:meth:`wrappers.noise.DrawnAhead.received_bytes`, from the same draws). Both faces draw the noise from the generator
+:func:`channel_generator` derives from the reset seed, so they deliver the same bits for the same seed.
 """
 
 from __future__ import annotations
@@ -166,6 +167,29 @@ def stack_on_links(messages: Sequence[Any]) -> np.ndarray:
     if len(messages) < 2:
         raise ValueError(f"stack_on_links needs the messages of at least 2 agents, got {len(messages)}")
     return np.array([messages[sender] for sender in _link_senders(len(messages))])
+
+
+def join_on_links(messages: Sequence[bytes]) -> bytes:
+    """:func:`stack_on_links` for the messages' bytes: the bytes of the links, each message's bytes on its links.
+
+    Args:
+        messages: K (at least 2) messages of equal length, agent ``i``'s at position ``i`` (e.g. the ``tobytes()`` of
+            1-byte numpy arrays, one byte per bit).
+
+    Returns:
+        The messages laid end to end in link order, as :func:`stack_on_links` stacks them: the C-ordered bytes of
+        the ``(K, K-1, B)`` links. Lengths are not checked: the caller validates them.
+
+    Raises:
+        ValueError: if fewer than two messages are given.
+
+    Example:
+        >>> join_on_links([b"a", b"b", b"c"])  # receiver 0 gets agents 1 and 2, and so on
+        b'bcacab'
+    """
+    if len(messages) < 2:
+        raise ValueError(f"join_on_links needs the messages of at least 2 agents, got {len(messages)}")
+    return b"".join([messages[sender] for sender in _link_senders(len(messages))])
 
 
 def unroute(links: np.ndarray) -> np.ndarray:
