@@ -6,9 +6,11 @@ runs interleaved and the best of ``--repeats`` kept, so that load from other pro
 prints env-steps per CPU-second, µs per step and the ratios to the plain env (issue 16 asks for >= 80k env-steps/s of
 the noisy PettingZoo face and >= 0.6 of the plain batched env for the noisy batched face at N = 1024).
 
-The last batched line is a floor, not a channel: the same noisy face with its flip positions drawn before the run
-and served again and again (:class:`PredrawnBitFlip`), so that a step pays for placing its points and writing the
-flips but draws nothing.
+The last two batched lines are floors, not channels. The first is the same noisy face with its flip positions drawn
+before the run and served again and again (:class:`PredrawnBitFlip`), so that a step pays for placing its points and
+writing the flips but draws nothing. The second is a bound on any sampler that writes its flips as positions
+(:class:`ScatterOnlyBitFlip`): a step writes as many fixed positions as the model draws on average, in one scatter,
+and draws, places and reads nothing.
 
     python -m examples.benchmark_channel
     python -m examples.benchmark_channel --steps 50000 --repeats 5 --num-envs 1024
@@ -20,6 +22,7 @@ Run it with ``-m`` from the root of the checkout to be measured: ``python exampl
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -66,12 +69,47 @@ class PredrawnBitFlip(BitFlip):
         return self._block
 
 
+class ScatterOnlyBitFlip(BitFlip):
+    """A BitFlip stand-in whose every call writes True at the same fixed positions in one scatter: a lower bound.
+
+    Its block (:class:`ScatterOnlyBlock`) holds as many positions as the model's processes draw per call on average
+    (``size · Σ -log(1 - p)``), uniform over the call's bits, drawn once at construction. Every exact sampler that
+    writes its flips as positions pays at least this one scatter; it also has to draw, place and (for flips of both
+    kinds) read them. A benchmark, not a channel.
+
+    Args:
+        p01, p10: as for BitFlip (in its sparse regime).
+        size: bits per call, ``N·K·(K-1)·B``.
+    """
+
+    def __init__(self, p01: float, p10: float, size: int) -> None:
+        super().__init__(p01, p10)
+        points = round(size * sum(-math.log1p(-p) for p in self.position_probabilities))
+        self._block = ScatterOnlyBlock(np.random.default_rng(0).integers(0, size, points), size)
+
+    def sparse_block(self, size: int, calls: int, rng: np.random.Generator) -> ScatterOnlyBlock:
+        return self._block
+
+
+class ScatterOnlyBlock:
+    """What :class:`ScatterOnlyBitFlip` serves in place of a :class:`wrappers.noise.SparseFlipBlock`."""
+
+    def __init__(self, points: np.ndarray, size: int) -> None:
+        self.points, self.calls = points.astype(np.intp), max(1, SPARSE_BLOCK_BITS // size)
+
+    def deliver(self, bits: np.ndarray, call: int, *, overwrite: bool = False) -> np.ndarray:
+        received = bits if overwrite else bits.copy()  # the batched face always hands over its routed copy
+        received.reshape(-1)[self.points] = True
+        return received
+
+
 def runs(args: Args) -> list[tuple[str, Callable[[], float]]]:
     """(name, run returning env-steps/s) of the six faces (plain, noise-free and noisy, single and batched) and the
-    floor of the noisy batched face."""
+    two floors of the noisy batched face."""
     task, bits, n = commgrid.HiddenGoal, args.message_bits, args.num_envs
     noise = BitFlip(0.1, 0.05)
     predrawn = PredrawnBitFlip(noise.p01, noise.p10, n * 2 * bits)
+    scatter_only = ScatterOnlyBitFlip(noise.p01, noise.p10, n * 2 * bits)
     agents = task().possible_agents
     moves = sample_parallel_actions(agents, args.steps, None)
     comm_actions = sample_parallel_actions(agents, args.steps, bits)
@@ -89,6 +127,9 @@ def runs(args: Args) -> list[tuple[str, Callable[[], float]]]:
         (f"batched N={n} + ... + flips drawn before the run (floor)",
          lambda: batched_rate(VectorCommChannel(commgrid.GridVectorEnv(task, n), bits, noise=predrawn),
                               args.batched_steps, bits)),
+        (f"batched N={n} + ... + one scatter of fixed points (bound)",
+         lambda: batched_rate(VectorCommChannel(commgrid.GridVectorEnv(task, n), bits, noise=scatter_only),
+                              args.batched_steps, bits)),
     ]
 
 
@@ -105,7 +146,8 @@ def main(args: Args) -> None:
     n = args.num_envs
     print(f"channel overhead, batched N={n}: {1e6 * n / rates[4] - 1e6 * n / rates[3]:.1f} us noise-free, "
           f"{1e6 * n / rates[5] - 1e6 * n / rates[3]:.1f} us noisy, "
-          f"{1e6 * n / rates[6] - 1e6 * n / rates[3]:.1f} us with nothing drawn, per step of all worlds")
+          f"{1e6 * n / rates[6] - 1e6 * n / rates[3]:.1f} us with nothing drawn, "
+          f"{1e6 * n / rates[7] - 1e6 * n / rates[3]:.1f} us with one scatter alone, per step of all worlds")
 
 
 if __name__ == "__main__":
