@@ -44,12 +44,20 @@ def validate_actions(actions: dict, agents: list[str]) -> list[int]:
         out = None
     if out is None or len(actions) != len(agents):
         raise ValueError(f"actions must name exactly the live agents {agents}, got {sorted(map(str, actions))}")
-    for i, action in enumerate(out):
+    for action in out:
+        if type(action) is not int or not 0 <= action < NUM_ACTIONS:
+            return _checked_actions(out, agents)  # numpy integers to convert, or an action to refuse
+    return out
+
+
+def _checked_actions(actions: list, agents: list[str]) -> list[int]:
+    """The actions as Python ints in [0, NUM_ACTIONS), converting numpy integers; TypeError or ValueError else."""
+    for i, action in enumerate(actions):
         if type(action) is not int:
-            out[i] = action = _as_int_action(agents[i], action)
+            actions[i] = action = _as_int_action(agents[i], action)
         if not 0 <= action < NUM_ACTIONS:
             raise ValueError(f"action of {agents[i]} must be in [0, {NUM_ACTIONS}), got {action!r}")
-    return out
+    return actions
 
 
 def _as_int_action(agent: str, action: object) -> int:
@@ -129,9 +137,9 @@ class GridParallelEnv(ParallelEnv):
 
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
         """Advance one step with an action for every live agent."""
-        if not self.agents:
-            raise ValueError("step() called with no live agents; call reset() first")
         agents = self.agents
+        if not agents:
+            raise ValueError("step() called with no live agents; call reset() first")
         agent_rewards, team, terminated, truncated = self.world.step_one(validate_actions(actions, agents))
         observations = dict(zip(agents, self._world_obs.copy()))
         rewards = dict.fromkeys(agents, team) if self._shared else dict(zip(agents, agent_rewards))

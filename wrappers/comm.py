@@ -395,17 +395,13 @@ class CommChannel(_ChannelWrapper):
         else:
             (inner_actions, sent), senders = parts, None
         observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
-        if senders is None:
-            self._senders = self._all_senders
-            if self._noise is None:
-                received = sent
-            elif self._requires_distance:
-                received = self._corrupted(sent, observations, senders)
-            else:  # the common noisy case, on the links' bytes
-                received = self._noise.received_bytes(sent, self._link_bits_shape, self._rng)
+        self._senders = self._all_senders if senders is None else senders
+        if self._noise is None:
+            received = sent
+        elif senders is None and not self._requires_distance:  # the common noisy case, on the links' bytes
+            received = self._noise.received_bytes(sent, self._link_bits_shape, self._rng)
         else:
-            self._senders = senders
-            received = sent if self._noise is None else self._corrupted(sent, observations, senders)
+            received = self._corrupted(sent, observations, senders)
         self._sent_links, self._received_links = sent, received
         if self.count_corrupted:
             infos = self._with_counts(infos, observations)
