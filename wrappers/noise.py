@@ -913,7 +913,8 @@ class DrawnAhead(ChannelNoise):
             >>> list(noise.received_bytes(bytes([0, 1, 1]), (1, 1, 3), rng))  # every 0 flips, no 1 does
             [1, 1, 1]
         """
-        if self._sparse is not None or not self.memoryless or len(sent) * 2 > self.block_bits:
+        size = len(sent)
+        if self._sparse is not None or not self.memoryless or size * 2 > self.block_bits:
             return self(np.frombuffer(sent, np.bool_).reshape(shape), rng).tobytes()
         index = self._next
         if index == self._calls or rng is not self._rng or shape != self._shape:
@@ -921,7 +922,6 @@ class DrawnAhead(ChannelNoise):
         if self._mask_bytes is None:  # the block's first call on bytes
             self._mask_bytes = (self._if_zero.tobytes(), self._informative.tobytes())
         self._next = index + 1
-        size = len(sent)
         start = index * size
         if_zero_bytes, informative_bytes = self._mask_bytes
         if_zero = int.from_bytes(if_zero_bytes[start : start + size], "little")
