@@ -259,8 +259,11 @@ def padded_cells(size: int) -> np.ndarray:
         >>> padded_cells(3).tolist()
         [0, 1, 2, 5, 6, 7, 10, 11, 12]
     """
-    cells = np.arange(size * size)
-    return _shared(("padded", size), lambda: _frozen(cells // size * (size - 1) + cells))
+    def build() -> np.ndarray:
+        cells = np.arange(size * size)
+        return _frozen(cells // size * (size - 1) + cells)
+
+    return _shared(("padded", size), build)
 
 
 def unmoved_codes(size: int) -> np.ndarray:
@@ -641,6 +644,10 @@ def check_obs_dtype(obs_dtype: Any) -> np.dtype:
 ONE_HOT_CHUNK = 4096
 """Entries per chunk of :func:`move_one_hots`: a chunk's cache lines (~1.4 per entry, ~370 KB) fit the L2 cache."""
 
+DENSE_CLEAR_ENTRIES = 4096
+"""A reset of worlds holding at most this many observation entries in all zeroes them whole; larger ones clear only
+the entries the old episodes set (finding those costs ~15 µs, zeroing one 10×10 world's 400 entries ~2)."""
+
 
 def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> None:
     """Move one-hot observation entries: clear the flat indices ``old``, then set the same-shaped ``new`` to 1.
@@ -917,9 +924,13 @@ class GridWorld(ABC):
         self._place(pos, goal, worlds, obstacles)
 
     def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray, obstacles: np.ndarray) -> None:
-        # write only what changes: clear the entries the old episode set, then set the new episode's
-        for old_index in self._all_obs_entries(worlds)[0]:
-            self._obs_flat[old_index] = 0
+        # write only what changes: clear the entries the old episode set (a few worlds' planes: all of them, which
+        # costs less than finding those entries), then set the new episode's
+        if len(worlds) * self.obs[0].size <= DENSE_CLEAR_ENTRIES:
+            self.obs[worlds] = 0
+        else:
+            for old_index in self._all_obs_entries(worlds)[0]:
+                self._obs_flat[old_index] = 0
         if self.num_obstacles:
             self.obstacles[worlds] = False
             self._obstacle_cells[worlds] = obstacles
@@ -1170,6 +1181,10 @@ def distinct_cells(rng: np.random.Generator, num_worlds: int, cells: int, count:
     if count * (count - 1) > cells:  # P(no repeat) ~ exp(-count²/2cells) would drop below ~0.6
         return rng.random((num_worlds, cells)).argsort(axis=1)[:, :count]
     draws = rng.integers(0, cells, (num_worlds, count))
+    if num_worlds == 1:  # a single world's reset: the same draws, each row checked as a Python set
+        while len(set(draws[0].tolist())) < count:
+            draws = rng.integers(0, cells, (1, count))
+        return draws
     redraw = np.arange(num_worlds)
     while redraw.size:
         ordered = np.sort(draws[redraw], axis=1)

@@ -14,6 +14,7 @@ two settings' runs interleaved, best of ``--repeats`` each, so that load from ot
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import time
 from collections.abc import Callable
@@ -94,6 +95,21 @@ def timed_rollout(env, actions: list[dict]) -> float:
         if not env.agents:
             env.reset()
     return len(actions) / (clock() - start)
+
+
+def reset_rate(task: type, resets: int) -> float:
+    """resets/s of ``task``'s ParallelEnv, each after one step (so that every reset clears an episode), the steps
+    not timed."""
+    env = task()
+    env.reset(seed=0)
+    actions = dict.fromkeys(env.possible_agents, 0)
+    elapsed = 0.0
+    for _ in range(resets):
+        env.step(actions)
+        start = clock()
+        env.reset()
+        elapsed += clock() - start
+    return resets / elapsed
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -230,6 +246,9 @@ def main(args: Args) -> None:
             for face, run in faces(getattr(commgrid, name), noise, args):
                 rate = best_rate(run, args.repeats)
                 print(f"{name:<18} {face:<56} {rate:>12,.0f} {1e6 / rate:>9.3f}", flush=True)
+            rate = best_rate(functools.partial(reset_rate, getattr(commgrid, name), args.steps // 25), args.repeats)
+            face = "ParallelEnv reset() (resets/s, us per reset)"
+            print(f"{name:<18} {face:<56} {rate:>12,.0f} {1e6 / rate:>9.3f}", flush=True)
         print()
     print(f"{'ratio (HiddenGoal, side by side)':<52} {'setting':>14} {'reference':>14} {'ratio':>7} {'target':>7}")
     for what, target, (_, run), (_, reference) in ratio_pairs(args):

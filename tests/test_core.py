@@ -228,12 +228,21 @@ def test_one_hot_writes_in_chunks_keep_the_planes(world_class, monkeypatch):
     np.testing.assert_array_equal(chunked_world.observations(np.arange(16)), chunked_world.obs)
 
 
-@pytest.mark.parametrize(("cells", "count"), [(100, 4), (9, 4), (1600, 16)])
-def test_distinct_cells_are_uniform_over_distinct_tuples(cells, count):
-    from commgrid.core import distinct_cells
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+@pytest.mark.parametrize("num_worlds", [1, 16])
+def test_resets_that_zero_whole_planes_equal_resets_that_clear_the_old_entries(world_class, num_worlds, monkeypatch):
+    from commgrid import core
 
-    n = 20000
-    draws = distinct_cells(np.random.default_rng(cells), n, cells, count)
+    kwargs = {"size": 5, "num_agents": 3, "max_cycles": 12, "obstacle_density": 0.2}
+    monkeypatch.setattr(core, "DENSE_CLEAR_ENTRIES", 0)  # every reset clears the old episode's entries
+    reference = run(world_class(num_worlds, **kwargs), 60, seed=5)
+    monkeypatch.setattr(core, "DENSE_CLEAR_ENTRIES", 1 << 30)  # every reset zeroes its worlds' planes
+    for mine, theirs in zip(reference, run(world_class(num_worlds, **kwargs), 60, seed=5), strict=True):
+        np.testing.assert_array_equal(mine[1], theirs[1])
+
+
+def assert_uniform_over_distinct_tuples(draws: np.ndarray, cells: int) -> None:
+    n = len(draws)
     ordered = np.sort(draws, axis=1)
     assert (ordered[:, 1:] != ordered[:, :-1]).all() and draws.min() >= 0 and draws.max() < cells
     # every column is uniform over the cells: its chi-square statistic within 5 sd of its mean, cells - 1
@@ -245,6 +254,23 @@ def test_distinct_cells_are_uniform_over_distinct_tuples(cells, count):
     hits = np.mean((draws[:, 0] + 1) % cells == draws[:, 1])
     p = 1 / (cells - 1)
     assert abs(hits - p) < 5 * np.sqrt(p * (1 - p) / n)
+
+
+@pytest.mark.parametrize(("cells", "count"), [(100, 4), (9, 4), (1600, 16)])
+def test_distinct_cells_are_uniform_over_distinct_tuples(cells, count):
+    from commgrid.core import distinct_cells
+
+    assert_uniform_over_distinct_tuples(distinct_cells(np.random.default_rng(cells), 20000, cells, count), cells)
+
+
+@pytest.mark.parametrize(("cells", "count"), [(100, 4), (16, 3)])
+def test_one_world_at_a_time_draws_distinct_cells_uniformly(cells, count):
+    """A single world's reset checks its rows in Python: the same distribution, one world per call."""
+    from commgrid.core import distinct_cells
+
+    rng = np.random.default_rng(cells + 1)
+    draws = np.concatenate([distinct_cells(rng, 1, cells, count) for _ in range(20000)])
+    assert_uniform_over_distinct_tuples(draws, cells)
 
 
 def test_tables_are_shared_and_freed(monkeypatch):
