@@ -862,11 +862,7 @@ class DrawnAhead(ChannelNoise):
 
     def flip_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """The next call's masks from a block of masks; see :meth:`ChannelNoise.flip_masks`."""
-        shape = tuple(shape)
-        index = self._next
-        if index == self._calls or rng is not self._rng or shape != self._shape or self._sparse is not None:
-            index = self._draw_masks(shape, rng)
-        self._next = index + 1
+        index = self._next_mask_call(tuple(shape), rng)
         if_zero = self._if_zero[index]
         return if_zero, if_zero == self._informative[index]
 
@@ -905,8 +901,8 @@ class DrawnAhead(ChannelNoise):
         the bytes of what ``__call__`` returns for that array from the same draws, so the two may be mixed from call to
         call. On one world's links (80 bits) numpy's per-call cost is most of a call: here a block of masks serves
         each call as two slices of its bytes read as integers, where ``&`` and ``^`` act on every byte at once. A call
-        that a block of masks does not serve (a model that is not memoryless, or bits of more than half
-        ``block_bits``) goes through ``__call__``.
+        that a block of masks does not serve (a model that is not memoryless, bits of more than half ``block_bits``,
+        or any call while a block of positions is current) goes through ``__call__``.
 
         Example:
             >>> noise, rng = DrawnAhead(BitFlip(1.0, 0.0)), np.random.default_rng(0)
@@ -916,17 +912,23 @@ class DrawnAhead(ChannelNoise):
         size = len(sent)
         if self._sparse is not None or not self.memoryless or size * 2 > self.block_bits:
             return self(np.frombuffer(sent, np.bool_).reshape(shape), rng).tobytes()
-        index = self._next
-        if index == self._calls or rng is not self._rng or shape != self._shape:
-            index = self._draw_masks(shape, rng)
+        index = self._next_mask_call(shape, rng)
         if self._mask_bytes is None:  # the block's first call on bytes
             self._mask_bytes = (self._if_zero.tobytes(), self._informative.tobytes())
-        self._next = index + 1
         start = index * size
         if_zero_bytes, informative_bytes = self._mask_bytes
         if_zero = int.from_bytes(if_zero_bytes[start : start + size], "little")
         informative = int.from_bytes(informative_bytes[start : start + size], "little")
         return (if_zero ^ (int.from_bytes(sent, "little") & informative)).to_bytes(size, "little")
+
+    def _next_mask_call(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
+        """The index of the next call in the current block of masks, after drawing a new block if that one is used
+        up, was drawn for another shape or generator, or is a block of positions."""
+        index = self._next
+        if index == self._calls or rng is not self._rng or shape != self._shape or self._sparse is not None:
+            index = self._draw_masks(shape, rng)
+        self._next = index + 1
+        return index
 
     def _draw_masks(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
         """Draw the masks of a new block of calls on bits of ``shape``; returns the first call's index, 0."""
