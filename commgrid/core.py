@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import os
 import struct
 import weakref
@@ -247,6 +248,12 @@ def take_turns(targets: np.ndarray, pos: np.ndarray, dtype: Any = np.int64) -> t
         moved[i] = (now != wanted[i]).all(axis=0)
         now[i] += step[i] * moved[i]
     return now.astype(np.int64), moved
+
+
+def _selected(worlds: np.ndarray | None) -> np.ndarray | slice:
+    """``worlds`` as an index into the per-world arrays, ``slice(None)`` for every world when None: on a few worlds
+    basic indexing costs a fraction of an index array's (views instead of copies)."""
+    return slice(None) if worlds is None else worlds
 
 
 def padded_cells(size: int) -> np.ndarray:
@@ -680,8 +687,8 @@ def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> Non
 
 
 _REBUILT_ON_LOAD = (
-    "_obs_flat", "_obstacles_flat", "_joint", "_reward_table", "move_table", "_move_flat", "_code_base",
-    "_unmoved_codes",
+    "_obs_flat", "_obstacles_flat", "_joint", "_row_weights", "_reward_table", "move_table", "_move_flat",
+    "_code_base", "_goal_offsets", "_unmoved_codes", "_single_world_constants",
 )
 
 
@@ -811,10 +818,14 @@ class GridWorld(ABC):
         if self._pos_t is not None:
             self.pos = self._pos_t.T
         self._joint = joint_moves(self.size, self.num_agents) if self._uses_joint_table else None
+        if self._joint is not None:  # a joint position's row of the joint-move table: cells @ these
+            self._row_weights = self._joint.cell_weights * self._joint.num_joint_actions
         self._reward_table = relative_rewards(self.size, self.rewards)
         self.move_table = move_table(self.size)
         self._move_flat = self.move_table.reshape(-1)
         self._code_base = padded_cells(self.size) * _CODES_PER_CELL  # the move code of staying, unmoved
+        # per goal cell: a move code plus this is the reward-table entry of the agent's offset from that goal
+        self._goal_offsets = _CODES_PER_CELL * ((self.size - 1) * 2 * self.size - padded_cells(self.size))
         self._unmoved_codes = unmoved_codes(self.size)
         self._cell_dtype = cell_dtype(self.size**2)  # what the batched step compares cells in (see take_turns)
 
@@ -837,8 +848,11 @@ class GridWorld(ABC):
         """C, the number of observation planes per agent."""
 
     @abstractmethod
-    def _obs_entries(self, worlds: np.ndarray) -> tuple[np.ndarray, np.ndarray | int]:
+    def _obs_entries(self, worlds: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray | int]:
         """The observation of ``worlds`` as sparse entries, computed from :attr:`pos` and :attr:`goal`.
+
+        ``worlds`` indexes the per-world arrays: world indices, or ``slice(None)`` for every world (as in
+        :meth:`_on_place`).
 
         Returns:
             ``(index, values)``: flat indices into :attr:`obs` (W, ...) of every entry that may be non-zero, and
@@ -846,7 +860,7 @@ class GridWorld(ABC):
         """
 
     @abstractmethod
-    def _on_place(self, worlds: np.ndarray) -> None:
+    def _on_place(self, worlds: np.ndarray | slice) -> None:
         """Update what the task keeps per episode for the freshly placed ``worlds``."""
 
     @abstractmethod
@@ -883,11 +897,9 @@ class GridWorld(ABC):
             rng: the generator to draw from.
             worlds: indices of the worlds to reset.
         """
-        if worlds is None:
-            worlds = np.arange(self.num_worlds)
         k, m = self.num_agents, self.num_obstacles
-        cells = draw_layouts(rng, len(worlds), self.size, k, m)
-        self._place(cells[:, :k], cells[:, k : 2 * k], worlds, cells[:, 2 * k :])
+        cells = draw_layouts(rng, self.num_worlds if worlds is None else len(worlds), self.size, k, m)
+        self._place(cells[:, :k], cells[:, k : 2 * k], _selected(worlds), cells[:, 2 * k :])
 
     def place(self, pos: Any, goal: Any, worlds: np.ndarray | None = None, obstacles: Any = None) -> None:
         """Start ``worlds`` (all when None) from given cells: for scripted scenarios and tests.
@@ -906,27 +918,26 @@ class GridWorld(ABC):
             >>> world.positions().tolist()
             [[[0, 0], [0, 1]]]
         """
-        if worlds is None:
-            worlds = np.arange(self.num_worlds)
+        shape = (self.num_worlds if worlds is None else len(worlds), self.num_agents)
+        worlds = _selected(worlds)
         pos, goal = validate_layout(self.size, pos, goal)
-        shape = (len(worlds), self.num_agents)
         if pos.shape != shape:
             raise ValueError(f"pos and goal must be integer cells shaped {shape}, got {pos.shape}")
         if obstacles is None:
             obstacles = self._obstacle_cells[worlds]
         obstacles = check_cells("obstacles", obstacles, self.size)
-        if obstacles.shape != (len(worlds), self.num_obstacles):
-            expected = (len(worlds), self.num_obstacles)
+        if obstacles.shape != (shape[0], self.num_obstacles):
+            expected = (shape[0], self.num_obstacles)
             raise ValueError(f"obstacles must be cells shaped {expected}, got {obstacles.shape}")
         for name, cells in (("pos", pos), ("goal", goal)):
             if (cells[:, :, None] == obstacles[:, None, :]).any():
                 raise ValueError(f"{name} cells must not be obstacles, got {cells.tolist()}")
         self._place(pos, goal, worlds, obstacles)
 
-    def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray, obstacles: np.ndarray) -> None:
+    def _place(self, pos: np.ndarray, goal: np.ndarray, worlds: np.ndarray | slice, obstacles: np.ndarray) -> None:
         # write only what changes: clear the entries the old episode set (a few worlds' planes: all of them, which
         # costs less than finding those entries), then set the new episode's
-        if len(worlds) * self.obs[0].size <= DENSE_CLEAR_ENTRIES:
+        if len(pos) * self.obs[0].size <= DENSE_CLEAR_ENTRIES:
             self.obs[worlds] = 0
         else:
             for old_index in self._all_obs_entries(worlds)[0]:
@@ -934,26 +945,24 @@ class GridWorld(ABC):
         if self.num_obstacles:
             self.obstacles[worlds] = False
             self._obstacle_cells[worlds] = obstacles
-            self.obstacles[worlds[:, None], obstacles] = True
+            self.obstacles[np.arange(self.num_worlds)[worlds][:, None], obstacles] = True
         self.pos[worlds] = pos
         self.goal[worlds] = goal
         self._goal_t[:, worlds] = goal.T
         self.steps[worlds] = 0
-        # a move code plus this offset is the reward-table entry of the agent's offset from its goal
-        offset = _CODES_PER_CELL * ((self.size - 1) * 2 * self.size - padded_cells(self.size)[goal])
-        self._goal_offset_t[:, worlds] = offset.T
+        self._goal_offset_t[:, worlds] = self._goal_offsets[goal.T]
         if self._scalar is not None:
             self._scalar = None
-            self._after_single_world_steps()
+            if not isinstance(worlds, slice):  # placing every world rewrites all of it
+                self._after_single_world_steps()
         if self._joint is not None:
-            row_weights = self._joint.cell_weights * self._joint.num_joint_actions
-            self._row[worlds] = pos @ row_weights
-            self._goal_row[worlds] = goal @ row_weights
+            self._row[worlds] = pos @ self._row_weights
+            self._goal_row[worlds] = goal @ self._row_weights
         self._on_place(worlds)
         for index, values in zip(*self._all_obs_entries(worlds)):
             self._obs_flat[index] = values
 
-    def _all_obs_entries(self, worlds: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray | int]]:
+    def _all_obs_entries(self, worlds: np.ndarray | slice) -> tuple[list[np.ndarray], list[np.ndarray | int]]:
         """The task's :meth:`_obs_entries` and, with obstacles, every observer's last plane (the obstacle map)."""
         index, values = self._obs_entries(worlds)
         if not self.obstacle_planes:
@@ -1046,7 +1055,7 @@ class GridWorld(ABC):
         if self.num_worlds != 1:
             raise ValueError(f"step_one steps a world set of one world, this one has {self.num_worlds}")
         world = _SingleWorld()
-        world.tables = _scalar_tables(self.size, self.rewards)
+        world.tables, world.one, world.zero = self._single_world_constants
         # memoryviews of the arrays: item writes through them cost a fraction of numpy's scalar assignment
         if self._pos_t is None:
             self.pos = np.ascontiguousarray(self.pos)  # the joint table's step leaves a strided view
@@ -1056,7 +1065,6 @@ class GridWorld(ABC):
         self.steps = np.ascontiguousarray(self.steps)
         world.steps_view = memoryview(self.steps)
         world.obs_view = memoryview(self._obs_flat)
-        world.one, world.zero = self.obs_dtype.type(1).item(), self.obs_dtype.type(0).item()
         world.pos = self.pos[0].tolist()
         world.obstacles = frozenset(self._obstacle_cells[0].tolist())
         world.goal = self.goal[0].tolist()
@@ -1065,11 +1073,18 @@ class GridWorld(ABC):
         self._single_world_state(world)
         return world
 
+    @functools.cached_property
+    def _single_world_constants(self) -> tuple[_ScalarTables, Any, Any]:
+        """What every :meth:`_single_world` shares: the scalar tables and the observations' one and zero as Python
+        scalars (built on the first one-world step, not for batched worlds)."""
+        return _scalar_tables(self.size, self.rewards), self.obs_dtype.type(1).item(), self.obs_dtype.type(0).item()
+
     def _after_single_world_steps(self) -> None:
         """Rebuild what the batched step keeps between steps after :meth:`step_one` has moved the agents (tasks
-        extend it)."""
+        extend it). It rebuilds only state that a placement rewrites for the worlds it places (:meth:`_place`,
+        :meth:`_on_place`), so a placement of every world skips it."""
         if self._joint is not None:
-            self._row = self.pos @ (self._joint.cell_weights * self._joint.num_joint_actions)
+            self._row = self.pos @ self._row_weights
 
     def state(self, worlds: np.ndarray | None = None) -> np.ndarray:
         """Return the global state: for every agent in order its position plane then its goal plane (then the

@@ -241,6 +241,49 @@ def test_resets_that_zero_whole_planes_equal_resets_that_clear_the_old_entries(w
         np.testing.assert_array_equal(mine[1], theirs[1])
 
 
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+@pytest.mark.parametrize("num_worlds", [1, 16])
+def test_a_reset_of_every_world_equals_a_reset_by_their_indices(world_class, num_worlds):
+    # reset(rng) indexes the worlds with a slice (views), reset(rng, indices) with an index array (copies)
+    kwargs = {"size": 6, "num_agents": 3, "max_cycles": 9, "obstacle_density": 0.2}
+    records = []
+    for every_world in (None, np.arange(num_worlds)):
+        world, rng, record = world_class(num_worlds, **kwargs), np.random.default_rng(3), []
+        for _ in range(4):
+            world.reset(rng, every_world)
+            for _ in range(5):
+                result = world.step(rng.integers(0, 5, (num_worlds, 3)))
+                record.append((world.pos.copy(), world.goal.copy(), world.obs.copy(), world.state(), result.rewards))
+        records.append(record)
+    for by_slice, by_index in zip(*records, strict=True):
+        for x, y in zip(by_slice, by_index, strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
+@pytest.mark.parametrize("kwargs", [{"size": 10}, {"size": 20, "num_agents": 3}, {"size": 8, "obstacle_density": 0.25}])
+def test_a_whole_reset_after_single_world_steps_leaves_the_batched_step_exact(world_class, kwargs):
+    # such a reset skips rebuilding what step_one leaves stale for the batched step: the placement rewrites it
+    def play(single_world_episodes: list[bool]) -> list[tuple]:
+        world, rng, record = world_class(1, max_cycles=6, **kwargs), np.random.default_rng(7), []
+        world.reset(rng)
+        for single_world in single_world_episodes:
+            for _ in range(6):
+                actions = rng.integers(0, 5, (1, world.num_agents))
+                if single_world:
+                    rewards = np.array(world.step_one(actions[0].tolist())[0], np.float32)
+                else:
+                    rewards = world.step(actions).agent_rewards[0]
+                record.append((world.pos.copy(), world.obs.copy(), world.state(), rewards))
+            world.reset(rng)
+        return record
+
+    alternating = play([True, False] * 5)
+    for x, y in zip(play([False] * 10), alternating, strict=True):
+        for a, b in zip(x, y, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
 def assert_uniform_over_distinct_tuples(draws: np.ndarray, cells: int) -> None:
     n = len(draws)
     ordered = np.sort(draws, axis=1)

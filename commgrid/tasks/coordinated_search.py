@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import ClassVar
 
 import numpy as np
@@ -48,6 +49,9 @@ class CoordinatedSearchWorld(GridWorld):
         k = self.num_agents
         self._order = np.concatenate([np.arange(k)[:, None], sender_index(k)], axis=1)
         self._pos_planes = np.broadcast_to(2 * np.arange(k), (k, k))
+        # an observer's entries: the position planes of its plane pairs' agents, then their goal planes
+        self._entry_planes = np.concatenate([self._pos_planes, self._pos_planes + 1], axis=1)
+        self._entry_cells = np.concatenate([self._order, k + self._order], axis=1)
         self._padded = padded_cells(self.size)
         self._center = (self.size - 1) * 2 * self.size
         self.visible_offsets = relative_visibility(self.size, self.sensor_range)
@@ -75,18 +79,26 @@ class CoordinatedSearchWorld(GridWorld):
         observer = self._padded[pos.take(self._observer_of, axis=1)]
         return self.visible_offsets[self._padded[goal.take(self._order, axis=1)] - observer + self._center]
 
-    def _obs_entries(self, worlds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        pos_index = self.obs_index(self._pos_planes, self.pos[worlds][:, self._order], worlds)
-        goal_index = self.obs_index(self._pos_planes + 1, self.goal[worlds][:, self._order], worlds)
-        values = np.concatenate([np.ones(pos_index.shape, self.obs_dtype), self.visible(worlds)], axis=2)
-        return np.concatenate([pos_index, goal_index], axis=2), values
+    def _entries(self, worlds: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+        """The cells of every observer's entries in ``worlds`` and their indices into :attr:`obs`, (W, K, 2K) each:
+        the positions of its plane pairs' agents, then their goals."""
+        layouts = np.concatenate([self.pos[worlds], self.goal[worlds]], axis=1)  # (W, 2K): starts, then goals
+        cells = layouts[:, self._entry_cells]
+        return cells, self.obs_index(self._entry_planes, cells, worlds)
 
-    def _on_place(self, worlds: np.ndarray) -> None:
-        goal_cells = self.goal[worlds][:, self._order]
+    def _obs_entries(self, worlds: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray]:
+        index = self._entries(worlds)[1]
+        values = np.ones(index.shape, self.obs_dtype)  # the position planes' entries are ones
+        values[:, :, self.num_agents :] = self.visible(worlds)
+        return index, values
+
+    def _on_place(self, worlds: np.ndarray | slice) -> None:
+        k = self.num_agents
+        cells, index = self._entries(worlds)
+        goal_cells = cells[:, :, k:]
         self._goal_cells[worlds] = goal_cells
         self._goal_base[worlds] = self._padded[goal_cells] + self._center
-        self._goal_obs_index[worlds] = self.obs_index(self._pos_planes + 1, goal_cells, worlds)
-        self._pos_obs_index[worlds] = self.obs_index(self._pos_planes, self.pos[worlds][:, self._order], worlds)
+        self._pos_obs_index[worlds], self._goal_obs_index[worlds] = index[:, :, :k], index[:, :, k:]
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
         obs = self._obs_flat
@@ -97,16 +109,18 @@ class CoordinatedSearchWorld(GridWorld):
         obs[self._goal_obs_index] = self._visible_values.take(self._goal_base - self._padded.take(cells[1]))
 
     def _single_world_state(self, world) -> None:
-        k = self.num_agents
-        # for every agent m, the base of its position plane in each observer's planes
-        slot = np.argsort(self._order, axis=1)  # slot[i, m]: where agent m sits in observer i's order
-        bases = self.obs_index(2 * slot, 0)[0]  # (K observers, K agents)
-        world.pos_bases = bases.T.tolist()
+        world.pos_bases, world.padded, world.visible = self._single_world_tables
         world.goal_index = self._goal_obs_index[0].tolist()
         world.goal_base = self._goal_base[0].tolist()
-        world.padded = self._padded.tolist()
-        world.visible = self._visible_values.tolist()
-        world.agents = range(k)
+        world.agents = range(self.num_agents)
+
+    @functools.cached_property
+    def _single_world_tables(self) -> tuple[list[list[int]], list[int], list]:
+        """What :meth:`_single_world_state` reads that no episode changes, as lists: for every agent the base of its
+        position plane in each observer's planes, the padded cells, and the visibility table."""
+        slot = np.argsort(self._order, axis=1)  # slot[i, m]: where agent m sits in observer i's order
+        bases = self.obs_index(2 * slot, 0)[0]  # (K observers, K agents)
+        return bases.T.tolist(), self._padded.tolist(), self._visible_values.tolist()
 
     def _write_step_obs_one(self, prev: list[int], pos: list[int], world) -> None:
         obs, one, zero = world.obs_view, world.one, world.zero

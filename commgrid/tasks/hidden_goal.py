@@ -28,19 +28,20 @@ class HiddenGoalWorld(GridWorld):
         # agent-major (K, B), as the batched step keeps its positions: where plane 0 is set, and its base
         self._own_base_t = np.ascontiguousarray(self._own_plane_base.T)
         self._own_index_t = self._own_base_t.copy()
-        self._goal_planes = np.broadcast_to(np.arange(1, k), (k, k - 1))
         self._senders = sender_index(k)
+        # an observer's entries: its own cell on plane 0, then the other agents' goals on planes 1..K-1
+        self._entry_planes = np.broadcast_to(np.arange(k), (k, k))
+        self._entry_cells = np.concatenate([np.arange(k)[:, None], k + self._senders], axis=1)
 
     @property
     def num_planes(self) -> int:
         return self.num_agents + self.obstacle_planes
 
-    def _obs_entries(self, worlds: np.ndarray) -> tuple[np.ndarray, int]:
-        own = self.obs_index(0, self.pos[worlds][:, :, None], worlds)
-        others_goals = self.obs_index(self._goal_planes, self.goal[worlds][:, self._senders], worlds)
-        return np.concatenate([own, others_goals], axis=2), 1
+    def _obs_entries(self, worlds: np.ndarray | slice) -> tuple[np.ndarray, int]:
+        layouts = np.concatenate([self.pos[worlds], self.goal[worlds]], axis=1)  # (W, 2K): starts, then goals
+        return self.obs_index(self._entry_planes, layouts[:, self._entry_cells], worlds), 1
 
-    def _on_place(self, worlds: np.ndarray) -> None:
+    def _on_place(self, worlds: np.ndarray | slice) -> None:
         self._own_index_t[:, worlds] = self._own_base_t[:, worlds] + self.pos[worlds].T
 
     def _write_step_obs(self, prev_pos: np.ndarray) -> None:
