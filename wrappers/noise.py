@@ -182,35 +182,36 @@ def placed_points(draws: np.ndarray, bounds: list[int], size: int) -> np.ndarray
     """
     first = bounds[0]
     points = draws[first : bounds[-1]].astype(np.intp)
-    placements = _piece_placements(size)
-    for j, (start, end) in enumerate(itertools.pairwise(bounds)):
-        placement = placements[j % len(placements)]
-        if placement is None or start == end:
-            continue
-        from_end, low_bits, offset = placement
-        hits = points[start - first : end - first]
-        if from_end:
-            hits |= from_end
-        if low_bits:
-            hits &= low_bits
-        if offset:
-            hits += offset
+    pieces, placements = len(power_of_two_pieces(size)), _piece_placements(size)
+    for segment in range(0, len(bounds) - 1, pieces):
+        for piece, from_end, low_bits, offset in placements:
+            start, end = bounds[segment + piece] - first, bounds[segment + piece + 1] - first
+            if start == end:
+                continue
+            hits = points[start:end]
+            if from_end:
+                hits |= from_end
+            if low_bits:
+                hits &= low_bits
+            if offset:
+                hits += offset
     return points
 
 
 @functools.lru_cache(maxsize=64)
-def _piece_placements(size: int) -> tuple[tuple[int, int, int] | None, ...]:
-    """How :func:`placed_points` places a draw in each piece of ``size``: None for the first 2**16 entries, whose
-    draws are their points, else ``(from_end, low_bits, offset)``, each applied when nonzero: ``| from_end``
-    (``-piece``, for the last piece), ``& low_bits`` (pieces under 2**16), ``+ offset``."""
+def _piece_placements(size: int) -> tuple[tuple[int, int, int, int], ...]:
+    """How :func:`placed_points` places a draw in each piece of ``size`` that needs it: ``(piece, from_end,
+    low_bits, offset)``, each operation applied when nonzero: ``| from_end`` (``-piece size``, for the last piece),
+    ``& low_bits`` (pieces under 2**16), ``+ offset``. The first 2**16 entries are left out: their draws are their
+    points."""
     placements = []
-    for offset, piece in power_of_two_pieces(size):
-        if offset == 0 and piece == 1 << 16:
-            placements.append(None)
-        elif offset + piece == size:
-            placements.append((-piece, 0, 0))
+    for piece, (offset, piece_size) in enumerate(power_of_two_pieces(size)):
+        if offset == 0 and piece_size == 1 << 16:
+            continue
+        if offset + piece_size == size:
+            placements.append((piece, -piece_size, 0, 0))
         else:
-            placements.append((0, piece - 1 if piece < 1 << 16 else 0, offset))
+            placements.append((piece, 0, piece_size - 1 if piece_size < 1 << 16 else 0, offset))
     return tuple(placements)
 
 
