@@ -97,7 +97,7 @@ class GridVectorEnv:
                 "success": result.terminated[index],
             }
             self._returns[index] = 0.0
-            world.reset(self._rng, index)
+            world.reset(self._rng, None if len(index) == world.num_worlds else index)  # all: views, not copies
         return world.obs, result.rewards, result.terminated, result.truncated, info
 
     def _check_actions(self, actions: np.ndarray) -> np.ndarray:
