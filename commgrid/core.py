@@ -881,7 +881,7 @@ class GridWorld(ABC):
         Args:
             plane: planes, shaped (K, M) (observer, slot) or broadcastable to ``cell``.
             cell: cells, shaped (W, K, M).
-            worlds: the W world indices (all worlds when None).
+            worlds: the W world indices, or a slice of the worlds (all worlds when None).
         """
         offset = self._world_offset if worlds is None else self._world_offset[worlds]
         return offset[..., None] + self._observer_offset + plane * self._plane_size + cell
