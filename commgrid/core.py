@@ -722,6 +722,9 @@ class GridWorld(ABC):
     min_agents: int = 1
     joint_table_limit: int = 1 << 19
     """Worlds whose joint-move table (:func:`joint_moves`) has at most this many entries step by table lookup."""
+    rebuilt_on_load: tuple[str, ...] = _REBUILT_ON_LOAD
+    """Attributes left out of a pickle and rebuilt after it: views, shared tables and cached lists (tasks add
+    theirs)."""
 
     def __init__(
         self,
@@ -832,7 +835,7 @@ class GridWorld(ABC):
     def __getstate__(self) -> dict:
         # pickling a view stores a copy, which would detach it from its array, and the tables are shared and
         # large: drop them, rebuild on load (step_one's lists and memoryviews too: they are rebuilt when next used)
-        views = _REBUILT_ON_LOAD if self._pos_t is None else (*_REBUILT_ON_LOAD, "pos")
+        views = self.rebuilt_on_load if self._pos_t is None else (*self.rebuilt_on_load, "pos")
         state = {key: value for key, value in self.__dict__.items() if key not in views}
         state["_scalar"] = None
         return state

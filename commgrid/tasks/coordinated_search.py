@@ -43,6 +43,8 @@ class CoordinatedSearchWorld(GridWorld):
         (3, 2, 4, 6, 6)
     """
 
+    rebuilt_on_load = (*GridWorld.rebuilt_on_load, "_single_world_tables")
+
     def __init__(self, num_worlds: int, sensor_range: int = 1, **kwargs) -> None:
         self.sensor_range = check_int("sensor_range", sensor_range, minimum=0)
         super().__init__(num_worlds, **kwargs)
