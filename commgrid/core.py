@@ -686,12 +686,6 @@ def move_one_hots(obs_flat: np.ndarray, old: np.ndarray, new: np.ndarray) -> Non
         obs_flat[new_chunk] = 1
 
 
-_REBUILT_ON_LOAD = (
-    "_obs_flat", "_obstacles_flat", "_joint", "_row_weights", "_reward_table", "move_table", "_move_flat",
-    "_code_base", "_goal_offsets", "_unmoved_codes", "_single_world_constants",
-)
-
-
 class _SingleWorld:
     """The state of a one-world :class:`GridWorld` as Python lists, for :meth:`GridWorld.step_one` (plain attributes:
     ``pos``, ``goal``, ``offsets``, ``steps`` and the tables, plus what the task adds)."""
@@ -722,7 +716,10 @@ class GridWorld(ABC):
     min_agents: int = 1
     joint_table_limit: int = 1 << 19
     """Worlds whose joint-move table (:func:`joint_moves`) has at most this many entries step by table lookup."""
-    rebuilt_on_load: tuple[str, ...] = _REBUILT_ON_LOAD
+    rebuilt_on_load: tuple[str, ...] = (
+        "_obs_flat", "_obstacles_flat", "_joint", "_row_weights", "_reward_table", "move_table", "_move_flat",
+        "_code_base", "_goal_offsets", "_unmoved_codes", "_single_world_constants",
+    )
     """Attributes left out of a pickle and rebuilt after it: views, shared tables and cached lists (tasks add
     theirs)."""
 
