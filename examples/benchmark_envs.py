@@ -3,9 +3,13 @@
 An env-step is one step of one world (all K agents act once); rates are per CPU-second of this process (the
 machine may be shared). Actions and messages are sampled before the timed loop;
 the PettingZoo faces are driven through their full API (dicts in, five dicts out, reset when the episode ends).
+Each face's rate is its best of ``--repeats`` runs, the runs of all faces interleaved (every face once, then again).
 
-The ratios (K = 4 vs K = 2, 40×40 vs 10×10, noisy vs plain, N = 16384 vs 1024) are measured in one process with the
-two settings' runs interleaved, best of ``--repeats`` each, so that load from other processes hits both alike.
+The ratios (K = 4 vs K = 2, 40×40 vs 10×10, noisy vs plain, N = 16384 vs 1024) are measured in one process over
+``--rounds`` rounds, each running the setting and its reference once, in alternating order. Each round gives one
+ratio; the median of those is reported, with their quartiles. On a host whose speed swings from minute to minute, a
+ratio of the two best rates can pair one setting's fast minute with the other's slow one; a round's two runs share
+their minute.
 
     python examples/benchmark_envs.py
     python examples/benchmark_envs.py --steps 30000 --repeats 5 --skip-faces
@@ -45,7 +49,9 @@ class Args:
     message_bits: int = 40
     """bits per agent per step on the channel"""
     repeats: int = 3
-    """best of this many runs is reported"""
+    """best of this many runs is reported for each face"""
+    rounds: int = 7
+    """rounds of each ratio: the median of the per-round ratios is reported, with their quartiles"""
     skip_faces: bool = False
     """only print the ratios"""
     skip_peers: bool = False
@@ -64,6 +70,34 @@ def side_by_side(runs: list[Callable[[], float]], repeats: int) -> list[float]:
         for i, run in enumerate(runs):
             best[i] = max(best[i], run())
     return best
+
+
+@dataclass
+class PairedRates:
+    """The rates of a setting and of its reference, one of each per round."""
+
+    rates: list[float]
+    references: list[float]
+
+    def ratio_quartiles(self) -> tuple[float, float, float]:
+        """The lower quartile, median and upper quartile of the per-round ratios setting / reference."""
+        ratios = np.array(self.rates) / np.array(self.references)
+        low, median, high = np.percentile(ratios, [25, 50, 75])
+        return float(low), float(median), float(high)
+
+
+def paired_rounds(run: Callable[[], float], reference: Callable[[], float], rounds: int) -> PairedRates:
+    """Run ``run`` and ``reference`` once per round, in alternating order (a b, b a, ...), so that a change of the
+    host's speed within a round falls on both runs of that round in turn."""
+    rates, references = [], []
+    for round_index in range(rounds):
+        if round_index % 2:
+            references.append(reference())
+            rates.append(run())
+        else:
+            rates.append(run())
+            references.append(reference())
+    return PairedRates(rates, references)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -241,20 +275,27 @@ def vmas_rate(scenario: str, num_envs: int, steps: int) -> float:
 
 def main(args: Args) -> None:
     if not args.skip_faces:
-        print(f"{'task':<18} {'face':<56} {'env-steps/s':>12} {'us/step':>9}")
+        rows = []
         for name, noise in (("HiddenGoal", BitFlip(0.1, 0.05)), ("CoordinatedSearch", BitFlip(0.02, 0.01))):
-            for face, run in faces(getattr(commgrid, name), noise, args):
-                rate = best_rate(run, args.repeats)
-                print(f"{name:<18} {face:<56} {rate:>12,.0f} {1e6 / rate:>9.3f}", flush=True)
-            rate = best_rate(functools.partial(reset_rate, getattr(commgrid, name), args.steps // 25), args.repeats)
-            face = "ParallelEnv reset() (resets/s, us per reset)"
-            print(f"{name:<18} {face:<56} {rate:>12,.0f} {1e6 / rate:>9.3f}", flush=True)
+            task = getattr(commgrid, name)
+            rows += [(name, face, run) for face, run in faces(task, noise, args)]
+            rows.append((name, "ParallelEnv reset() (resets/s, us per reset)",
+                         functools.partial(reset_rate, task, args.steps // 25)))
+        print(f"faces: best of {args.repeats} runs each, every face's runs interleaved with the others'")
+        print(f"{'task':<18} {'face':<56} {'env-steps/s':>12} {'us/step':>9}")
+        for (name, face, _), rate in zip(rows, side_by_side([run for *_, run in rows], args.repeats)):
+            print(f"{name:<18} {face:<56} {rate:>12,.0f} {1e6 / rate:>9.3f}")
         print()
-    print(f"{'ratio (HiddenGoal, side by side)':<52} {'setting':>14} {'reference':>14} {'ratio':>7} {'target':>7}")
-    for what, target, (_, run), (_, reference) in ratio_pairs(args):
-        rate, reference_rate = side_by_side([run, reference], args.repeats)
-        print(f"{what:<52} {rate:>14,.0f} {reference_rate:>14,.0f} {rate / reference_rate:>7.2f} "
-              f"{f'>= {target}' if target else '':>7}", flush=True)
+    pairs = ratio_pairs(args)
+    width = max(len(what) for what, *_ in pairs)
+    print(f"ratios over {args.rounds} rounds: median of the per-round ratios, with their quartiles; median rates")
+    print(f"{'ratio (HiddenGoal, side by side)':<{width}} {'setting':>14} {'reference':>14} {'ratio':>7} "
+          f"{'quartiles':>11} {'target':>7}")
+    for what, target, (_, run), (_, reference) in pairs:
+        paired = paired_rounds(run, reference, args.rounds)
+        low, median, high = paired.ratio_quartiles()
+        print(f"{what:<{width}} {np.median(paired.rates):>14,.0f} {np.median(paired.references):>14,.0f} "
+              f"{median:>7.2f} {f'{low:.2f}-{high:.2f}':>11} {f'>= {target}' if target else '':>7}", flush=True)
     print()
     print(f"{'observation bytes per world':<40} {'dtype':>8} {'bytes':>10}")
     for setting, dtype, nbytes in bytes_per_world():
