@@ -165,13 +165,17 @@ def test_gymnasium_joint_view_takes_the_layout_and_pickles(layout):
     env = gymnasium.make("commgrid:commgrid/HiddenGoal-v0", size=5, observation_layout=layout)
     obs, _ = env.reset(seed=0)
     clone = pickle.loads(pickle.dumps(env))
+    env.action_space.seed(0)  # the same moves every run; on 5x5 an episode may still end within them
     for _ in range(5):
         action = env.action_space.sample()
-        obs, reward, *_ = env.step(action)
-        clone_obs, clone_reward, *_ = clone.step(action)
-        assert reward == clone_reward
+        obs, reward, terminated, truncated, _ = env.step(action)
+        clone_obs, clone_reward, clone_terminated, clone_truncated, _ = clone.step(action)
+        assert (reward, terminated, truncated) == (clone_reward, clone_terminated, clone_truncated)
         for agent in obs:
             np.testing.assert_array_equal(obs[agent], clone_obs[agent])
+        if terminated or truncated:  # both ended alike: start both again
+            obs, _ = env.reset(seed=1)
+            clone_obs, _ = clone.reset(seed=1)
     assert obs["agent_0"].shape == {"chw": (2, 5, 5), "hwc": (5, 5, 2), "flat": (50,)}[layout]
     again = gymnasium.make(gymnasium.envs.registration.EnvSpec.from_json(env.spec.to_json()))
     assert again.observation_space == env.observation_space
