@@ -339,14 +339,18 @@ def test_search_memory_grows_with_the_cells():
 
 @pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
 def test_a_world_too_large_for_memory_is_refused_at_once(world_class):
-    import time
+    import tracemalloc
 
-    start = time.perf_counter()
-    with pytest.raises(ValueError, match=r"would need about [\d.]+ GiB"):
-        world_class(1, size=10000)
-    with pytest.raises(ValueError, match="GiB"):
-        world_class(10**9, size=10)
-    assert time.perf_counter() - start < 1.0
+    tracemalloc.start()  # numpy reports its allocations to tracemalloc: a refusal must come before any table
+    try:
+        with pytest.raises(ValueError, match=r"would need about [\d.]+ GiB"):
+            world_class(1, size=10000)
+        with pytest.raises(ValueError, match="GiB"):
+            world_class(10**9, size=10)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 * 2**20
 
 
 @pytest.mark.parametrize("world_class", [HiddenGoalWorld, CoordinatedSearchWorld])
