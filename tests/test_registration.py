@@ -175,7 +175,7 @@ def test_gymnasium_joint_view_takes_the_layout_and_pickles(layout):
             np.testing.assert_array_equal(obs[agent], clone_obs[agent])
         if terminated or truncated:  # both ended alike: start both again
             obs, _ = env.reset(seed=1)
-            clone_obs, _ = clone.reset(seed=1)
+            clone.reset(seed=1)
     assert obs["agent_0"].shape == {"chw": (2, 5, 5), "hwc": (5, 5, 2), "flat": (50,)}[layout]
     again = gymnasium.make(gymnasium.envs.registration.EnvSpec.from_json(env.spec.to_json()))
     assert again.observation_space == env.observation_space
