@@ -11,7 +11,7 @@ from pettingzoo.test import api_test as _aec_api_check
 from pettingzoo.test import parallel_api_test as _parallel_api_check
 from pettingzoo.utils import parallel_to_aec
 
-from wrappers.comm import CommChannel, NoisyChannel
+from wrappers.comm import ROWS_PER_CHUNK, CommChannel, NoisyChannel
 from wrappers.noise import BitFlip, DistanceBitFlip, GilbertElliott, MessageDrop
 from wrappers.routing import sender_index
 
@@ -555,6 +555,42 @@ def test_kept_observations_and_sent_messages_are_never_written_later(noise):
     for observations, copies in kept:
         for agent, obs in observations.items():
             np.testing.assert_array_equal(obs["messages"], copies[agent])
+
+
+@pytest.mark.parametrize("noise", [None, BitFlip(0.1, 0.05)], ids=["clean", "noisy"])
+def test_received_messages_stay_their_own_across_chunks_and_copies(noise):
+    """Each step's received messages are cut from a chunk shared by ROWS_PER_CHUNK steps: over three chunks every
+    kept array keeps its bits and writing one changes no other; a channel pickled or copied mid-chunk delivers what
+    the original does, into arrays of its own."""
+    import copy
+    import pickle
+
+    steps = 2 * ROWS_PER_CHUNK + ROWS_PER_CHUNK // 2
+    env = CommChannel(LineWalk(num_agents=3, max_cycles=10 * steps, terminate_on_goal=False), 8, noise=noise)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    kept, copies = [], []
+    for t in range(steps):
+        observations, *_ = env.step(comm_actions(random_messages(env, rng)))
+        rows = [observations[agent]["messages"] for agent in env.possible_agents]
+        kept.append(rows)
+        copies.append([row.copy() for row in rows])
+        rows[0][:] = 7  # an agent's own array: the others, kept or to come, must not see it
+        copies[-1][0][:] = 7
+        if t == ROWS_PER_CHUNK + 5:
+            clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+            clone_rng = copy.deepcopy(rng)
+    for rows, expected in zip(kept, copies):
+        for row, bits in zip(rows, expected):
+            np.testing.assert_array_equal(row, bits)
+    for clone in clones:
+        clone_messages = copy.deepcopy(clone_rng)
+        for t in range(ROWS_PER_CHUNK + 6, steps):
+            observations, *_ = clone.step(comm_actions(random_messages(clone, clone_messages)))
+            received = [observations[agent]["messages"] for agent in env.possible_agents]
+            assert not any(np.shares_memory(row, mine) for row, mine in zip(received, kept[t]))
+            np.testing.assert_array_equal(received[1], copies[t][1])
+            np.testing.assert_array_equal(received[2], copies[t][2])
 
 
 def test_actions_in_any_key_order_deliver_alike():

@@ -102,6 +102,22 @@ def test_bad_actions(task):
         env.step([0, 0])
 
 
+def test_action_picker_and_validate_actions_take_the_agents_in_order():
+    import pickle
+
+    from commgrid.parallel import action_picker, validate_actions
+
+    actions = {"agent_0": 3, "agent_1": np.int64(4), "agent_2": 0}
+    for agents in (["agent_1"], ["agent_2", "agent_0"]):
+        picker = pickle.loads(pickle.dumps(action_picker(agents)))  # envs holding one pickle
+        assert picker(actions) == tuple(actions[agent] for agent in agents)
+    with pytest.raises(KeyError, match="agent_9"):
+        action_picker(["agent_9"])(actions)
+    moves = validate_actions(actions, ["agent_0", "agent_1", "agent_2"])
+    assert moves == [3, 4, 0] and all(type(move) is int for move in moves)
+    assert type(validate_actions({"agent_0": 1, "agent_1": 2}, ["agent_0", "agent_1"])) is list
+
+
 def test_spaces_built_once_and_bools():
     env = CoordinatedSearch()
     assert env.observation_space("agent_0") is env.observation_space("agent_0")

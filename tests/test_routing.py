@@ -11,6 +11,7 @@ from wrappers.routing import (
     flatten_links,
     join_on_links,
     link_distance,
+    link_order,
     route,
     sender_index,
     stack_on_links,
@@ -136,6 +137,18 @@ def test_joining_message_bytes_on_links_equals_stacking_the_messages(num_agents)
     assert joined == stack_on_links(messages).tobytes()
     with pytest.raises(ValueError, match="at least 2 agents, got 1"):
         join_on_links([messages[0].tobytes()])
+
+
+@pytest.mark.parametrize("num_agents", [2, 3, 5])
+def test_link_order_lays_items_out_as_route_does(num_agents):
+    expected = route(np.arange(num_agents)[:, None]).reshape(-1).tolist()
+    assert list(link_order(num_agents)(list(range(num_agents)))) == expected
+
+
+@pytest.mark.parametrize("num_agents", [1, 0, 2.0, True])
+def test_link_order_refuses_fewer_than_two_agents_or_a_non_int(num_agents):
+    with pytest.raises(ValueError, match=f"at least 2 agents, got {num_agents!r}"):
+        link_order(num_agents)
 
 
 @pytest.mark.parametrize("num_agents", [2, 3, 4])

@@ -64,8 +64,8 @@ from wrappers.routing import (
     channel_generator,
     check_distance_metric,
     corrupt_links,
-    join_on_links,
     link_distance,
+    link_order,
     route,
     stack_on_links,
     unroute,
@@ -151,6 +151,49 @@ def _as_bits(messages: np.ndarray) -> np.ndarray | None:
     if dtype.kind not in "iu" or np.count_nonzero(messages & _not_lowest_bit(dtype)):
         return None
     return messages != 0
+
+
+ROWS_PER_CHUNK = 64
+"""Steps whose received messages share one chunk of memory on the PettingZoo face (:class:`_ReceivedRows`)."""
+
+
+class _ReceivedRows:
+    """Each step's received messages as a fresh writable int8 ``(K, (K-1)*bits)`` array, cut from a shared chunk.
+
+    ``np.frombuffer(bytearray(received))`` and a reshape cost about a microsecond at 80 bits, most of numpy's share of
+    a step; writing the bytes into the next slot of a chunk of :data:`ROWS_PER_CHUNK` steps and returning a view of
+    it costs a third of that. A slot is written once: a later step never changes an array handed out earlier. A chunk
+    is freed when no array cut from it is left, so an observation held on to keeps its chunk (64 steps' messages,
+    5 KiB at two agents and 40 bits) alive. Pickling drops the current chunk; the next call starts a new one.
+
+    Args:
+        row_shape: ``(K, (K-1)*bits)``.
+    """
+
+    def __init__(self, row_shape: tuple[int, int]) -> None:
+        self._chunk_shape = (ROWS_PER_CHUNK, *row_shape)
+        self._size = row_shape[0] * row_shape[1]
+        self._next = ROWS_PER_CHUNK
+        self._buffer, self._rows = bytearray(), None
+
+    def __call__(self, received: bytes) -> np.ndarray:
+        """The rows of ``received`` (the links' bytes, one 0/1 byte per bit) as a new array."""
+        index = self._next
+        if index == ROWS_PER_CHUNK:
+            self._buffer = bytearray(ROWS_PER_CHUNK * self._size)
+            self._rows = np.frombuffer(self._buffer, np.int8).reshape(self._chunk_shape)
+            index = 0
+        self._next = index + 1
+        start = index * self._size
+        self._buffer[start : start + self._size] = received
+        return self._rows[index]
+
+    def __getstate__(self) -> dict:
+        # a pickled view would come back detached from its buffer: the copy starts a chunk of its own
+        return {"_chunk_shape": self._chunk_shape, "_size": self._size}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["_chunk_shape"][1:])
 
 
 def _draw_bit_strip(bits: np.ndarray, width: int) -> np.ndarray:
@@ -279,6 +322,8 @@ class CommChannel(_ChannelWrapper):
         self._all_senders = np.ones(len(agents), dtype=bool)
         self._all_senders.setflags(write=False)
         self._requires_distance = noise is not None and noise.requires_distance
+        self._received_rows = _ReceivedRows(self._row_shape)
+        self._on_links = link_order(len(agents))
 
     def observation_space(self, agent: Any) -> spaces.Dict:
         """The shared ``Dict(observation=..., messages=MultiBinary((K-1)*bits))`` space.
@@ -416,38 +461,40 @@ class CommChannel(_ChannelWrapper):
     def _split_every_action(self, actions: Mapping[Any, Any], live_agents: list) -> tuple[dict, bytes] | None:
         """The fast path: every possible agent acts with a well-formed action; None otherwise.
 
-        Returns the inner env's actions, in ``possible_agents`` order, and the links' bytes. When every message is a
-        bool, int8 or uint8 numpy array of ``message_bits`` (its bytes are its bits), their bytes go straight onto
-        the links (:func:`wrappers.routing.join_on_links`) and one ``translate`` checks them all; other messages
-        (lists, wider integers) are stacked onto the links by one ``np.array``, which checks them as integers.
+        Returns the inner env's actions, in ``possible_agents`` order, and the links' bytes (:meth:`_link_bytes`).
         """
         agents = self._agents
         if len(actions) != len(agents) or len(live_agents) != len(agents):
             return None
-        inner_actions, chunks = {}, []
-        message_shape = self._message_shape
+        inner_actions, messages = {}, []
         try:
             for agent in agents:
                 action = actions[agent]
                 if type(action) is not dict or len(action) != 2:
                     return None
                 inner_actions[agent] = action["action"]
-                message = action["message"]
-                if chunks is None:
-                    continue
-                if type(message) is np.ndarray and message.shape == message_shape and message.dtype.char in "?bB":
-                    chunks.append(message.tobytes())  # bool, int8 or uint8: one byte per bit
-                else:
-                    chunks = None
+                messages.append(action["message"])
         except KeyError:  # the slow path names the missing key
             return None
-        if chunks is None:
-            sent = self._stacked_links([actions[agent]["message"] for agent in agents])
-        else:
-            sent = join_on_links(chunks)
-            if sent.translate(None, _ZERO_ONE_BYTES):  # a byte other than 0 and 1
-                return None
+        sent = self._link_bytes(messages)
         return None if sent is None else (inner_actions, sent)
+
+    def _link_bytes(self, messages: list) -> bytes | None:
+        """The links' bytes of the K messages, or None if one is malformed (the slow path says which).
+
+        When every message is a bool, int8 or uint8 numpy array of ``message_bits`` (its bytes are its bits), their
+        bytes go straight onto the links (:func:`wrappers.routing.link_order`) and one ``translate`` checks them all;
+        other messages (lists, wider integers) are stacked onto the links by one ``np.array``, which checks them as
+        integers.
+        """
+        message_shape = self._message_shape
+        chunks = []
+        for message in messages:
+            if type(message) is not np.ndarray or message.dtype.char not in "?bB" or message.shape != message_shape:
+                return self._stacked_links(messages)
+            chunks.append(message.tobytes())  # bool, int8 or uint8: one byte per bit
+        sent = b"".join(self._on_links(chunks))
+        return None if sent.translate(None, _ZERO_ONE_BYTES) else sent  # a byte other than 0 and 1
 
     def _stacked_links(self, messages: list) -> bytes | None:
         """The links' bytes from messages stacked onto the links (:func:`wrappers.routing.stack_on_links`), or None
@@ -518,8 +565,8 @@ class CommChannel(_ChannelWrapper):
 
     def _with_messages(self, observations: Mapping[Any, Any], received: bytes) -> dict:
         """Fresh ``{"observation", "messages"}`` dicts; each agent's messages are a view of its row of a new int8
-        array of the ``received`` links' bytes."""
-        rows = np.frombuffer(bytearray(received), np.int8).reshape(self._row_shape)
+        array of the ``received`` links' bytes (:class:`_ReceivedRows`)."""
+        rows = self._received_rows(received)
         index = self._agent_index
         nested = {}
         for agent, observation in observations.items():

@@ -18,6 +18,7 @@ the links through the noise (:func:`corrupt_links`, or on the links' bytes
 from __future__ import annotations
 
 import functools
+import operator
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -83,6 +84,19 @@ def _flat_sender_index(num_agents: int) -> np.ndarray:
 @functools.lru_cache(maxsize=64)
 def _link_senders(num_agents: int) -> tuple[int, ...]:
     return tuple(_flat_sender_index(num_agents).tolist())
+
+
+@functools.lru_cache(maxsize=64)
+def link_order(num_agents: int) -> operator.itemgetter:
+    """The getter that lays ``num_agents`` (at least 2) per-sender items out on the links, receiver-major.
+
+    Example:
+        >>> link_order(3)(["a", "b", "c"])  # receiver 0 gets agents 1 and 2, and so on
+        ('b', 'c', 'a', 'c', 'a', 'b')
+    """
+    if type(num_agents) is not int or num_agents < 2:
+        raise ValueError(f"link_order needs at least 2 agents, got {num_agents!r}")
+    return operator.itemgetter(*_link_senders(num_agents))
 
 
 @functools.lru_cache(maxsize=64)
@@ -189,7 +203,7 @@ def join_on_links(messages: Sequence[bytes]) -> bytes:
     """
     if len(messages) < 2:
         raise ValueError(f"join_on_links needs the messages of at least 2 agents, got {len(messages)}")
-    return b"".join([messages[sender] for sender in _link_senders(len(messages))])
+    return b"".join(link_order(len(messages))(messages))
 
 
 def unroute(links: np.ndarray) -> np.ndarray:
