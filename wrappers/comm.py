@@ -7,7 +7,7 @@
 It works on any ``ParallelEnv`` whose agents share one observation space and one action space. Timing: what agent
 ``i`` sends at step ``t`` is in the observations that step ``t`` returns, so receivers act on it at ``t+1``; after
 ``reset`` every received message is zeros. A sender that did not act in a step (it has left ``env.agents``) fills
-its slots with zeros. Routing and noise go through :mod:`wrappers.routing` (:func:`~wrappers.routing.join_on_links`
+its slots with zeros. Routing and noise go through :mod:`wrappers.routing` (:func:`~wrappers.routing.link_order`
 or :func:`~wrappers.routing.stack_on_links`, then :func:`~wrappers.routing.corrupt_links` or, on the links' bytes,
 :meth:`wrappers.noise.DrawnAhead.received_bytes`), the routing and draws the batched face's
 :func:`~wrappers.routing.deliver` uses too, and the noise generator is derived from the reset seed by
