@@ -160,11 +160,12 @@ ROWS_PER_CHUNK = 64
 class _ReceivedRows:
     """Each step's received messages as a fresh writable int8 ``(K, (K-1)*bits)`` array, cut from a shared chunk.
 
-    ``np.frombuffer(bytearray(received))`` and a reshape cost about a microsecond at 80 bits, most of numpy's share of
-    a step; writing the bytes into the next slot of a chunk of :data:`ROWS_PER_CHUNK` steps and returning a view of
-    it costs a third of that. A slot is written once: a later step never changes an array handed out earlier. A chunk
-    is freed when no array cut from it is left, so an observation held on to keeps its chunk (64 steps' messages,
-    5 KiB at two agents and 40 bits) alive. Pickling drops the current chunk; the next call starts a new one.
+    Writing the bytes into the next slot of a chunk of :data:`ROWS_PER_CHUNK` steps and returning a view of it takes
+    ~0.3 µs less of a two-agent step than a fresh ``np.frombuffer(bytearray(received))`` and a reshape (~0.8 µs hot,
+    numpy's per-call cost at 80 bits). A slot is written once: a later step never changes an array handed out
+    earlier. A chunk is freed when no array cut from it is left, so an observation held on to keeps its chunk (64
+    steps' messages, 5 KiB at two agents and 40 bits) alive. Pickling drops the current chunk; the next call starts a
+    new one.
 
     Args:
         row_shape: ``(K, (K-1)*bits)``.
