@@ -161,8 +161,8 @@ class _ReceivedRows:
     """Each step's received messages as a fresh writable int8 ``(K, (K-1)*bits)`` array, cut from a shared chunk.
 
     Writing the bytes into the next slot of a chunk of :data:`ROWS_PER_CHUNK` steps and returning a view of it takes
-    ~0.3 µs less of a two-agent step than a fresh ``np.frombuffer(bytearray(received))`` and a reshape (~0.8 µs hot,
-    numpy's per-call cost at 80 bits). A slot is written once: a later step never changes an array handed out
+    0.15–0.3 µs less of a two-agent step than a fresh ``np.frombuffer(bytearray(received))`` and a reshape (~0.8 µs
+    hot, numpy's per-call cost at 80 bits). A slot is written once: a later step never changes an array handed out
     earlier. A chunk is freed when no array cut from it is left, so an observation held on to keeps its chunk (64
     steps' messages, 5 KiB at two agents and 40 bits) alive. Pickling drops the current chunk; the next call starts a
     new one.
@@ -191,7 +191,7 @@ class _ReceivedRows:
 
     def __getstate__(self) -> dict:
         # a pickled view would come back detached from its buffer: the copy starts a chunk of its own
-        return {"_chunk_shape": self._chunk_shape, "_size": self._size}
+        return {"_chunk_shape": self._chunk_shape}
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["_chunk_shape"][1:])

@@ -86,7 +86,6 @@ def _link_senders(num_agents: int) -> tuple[int, ...]:
     return tuple(_flat_sender_index(num_agents).tolist())
 
 
-@functools.lru_cache(maxsize=64)
 def link_order(num_agents: int) -> operator.itemgetter:
     """The getter that lays ``num_agents`` (at least 2) per-sender items out on the links, receiver-major.
 
@@ -180,7 +179,7 @@ def stack_on_links(messages: Sequence[Any]) -> np.ndarray:
     """
     if len(messages) < 2:
         raise ValueError(f"stack_on_links needs the messages of at least 2 agents, got {len(messages)}")
-    return np.array([messages[sender] for sender in _link_senders(len(messages))])
+    return np.array(link_order(len(messages))(messages))
 
 
 def join_on_links(messages: Sequence[bytes]) -> bytes:
