@@ -1035,15 +1035,16 @@ class GridWorld(ABC):
         prev = pos.copy()
         tables, obstacles = world.tables, world.obstacles
         moves, table, base = tables.moves, tables.rewards, tables.code_base
-        agent_rewards = []
-        # an agent's cell is final after its own turn, so its reward and position are written there
-        for i, (action, offset) in enumerate(zip(actions, world.offsets)):
-            here = pos[i]
+        offsets, agent_rewards = world.offsets, []
+        # an agent's cell is final after its own turn, so its reward and position are written there; a loop over
+        # indices, as enumerate(zip(...)) costs more than the K = 2 lookups it saves
+        for i in range(len(pos)):
+            action, here = actions[i], pos[i]
             target = moves[here * NUM_ACTIONS + action]
             moved = target != here and target not in pos and target not in obstacles
             if moved:
                 pos[i] = pos_view[i] = target
-            agent_rewards.append(table[base[here] + action + action + moved + offset])
+            agent_rewards.append(table[base[here] + action + action + moved + offsets[i]])
         world.steps = steps = world.steps + 1
         world.steps_view[0] = steps
         terminated = pos == world.goal

@@ -331,6 +331,16 @@ def test_multidiscrete_message_spaces_carry_the_same_int8_bits():
     run_api_checks(CommChannel(LocatedLineWalk(), 8, noise=BitFlip(0.1), message_space="multidiscrete"))
 
 
+def test_public_attributes_of_the_inner_env_are_forwarded_and_private_ones_refused():
+    """The channel runs its steps on a plain object of its own, and still forwards what a PettingZoo wrapper does."""
+    inner = LineWalk(num_agents=2, length=7, render_mode="ansi")
+    env = CommChannel(inner, message_bits=3, noise=BitFlip(0.1))
+    assert (env.length, env.max_cycles, env.render_mode, env.unwrapped) == (7, 25, "ansi", inner)
+    assert env.state_space is inner.state_space and env.metadata is inner.metadata
+    with pytest.raises(AttributeError, match="private attribute '_rng'"):
+        env._rng  # noqa: B018
+
+
 def test_wrappers_read_no_other_wrappers_private_members():
     """No wrapper module reaches into another object's underscore attributes (``self._x`` is its own)."""
     import re
@@ -436,9 +446,11 @@ def test_every_message_dtype_delivers_the_same_bits(dtype):
 
 @pytest.mark.parametrize("noise", [None, BitFlip(0.1, 0.05), GilbertElliott(0.2, 0.3, 0.05, 0.5)], ids=repr)
 def test_every_message_form_takes_the_same_draws_into_writable_arrays(noise):
-    """1-byte arrays (read as bytes), wider integers and lists (stacked), and steps after a sender has left (checked
-    agent by agent) deliver the same bits from the same seed, each step into a writable int8 array of its own."""
-    forms = [lambda m: m.astype(np.int8), lambda m: m.astype(bool), lambda m: m.astype(np.int64), lambda m: m.tolist()]
+    """1-byte arrays (joined as bytes), strided 1-byte arrays, wider integers and lists (stacked), and steps after a
+    sender has left (checked agent by agent) deliver the same bits from the same seed, each step into a writable int8
+    array of its own."""
+    forms = [lambda m: m.astype(np.int8), lambda m: m.astype(bool), lambda m: np.repeat(m.astype(np.uint8), 2)[::2],
+             lambda m: m.astype(np.int64), lambda m: m.tolist()]
     runs = []
     for form in forms:
         env = CommChannel(LineWalk(num_agents=3, max_cycles=100), 8, noise=noise)

@@ -1,10 +1,13 @@
 """Noise models: rates against their parameters and closed forms (5 standard errors, fixed seeds), independence,
 determinism, composition, reprs and input validation."""
 
+import itertools
+
 import numpy as np
 import pytest
 
 from wrappers.noise import (
+    RECEIVED_OF_CODE,
     SPARSE_BLOCK_BITS,
     BitFlip,
     ChannelNoise,
@@ -387,12 +390,14 @@ def test_drawn_ahead_passes_stateful_models_through():
 
 @pytest.mark.parametrize(
     "make_model",
-    [lambda: BitFlip(0.1, 0.05), lambda: MessageDrop(0.2) | BitFlip(0.3), lambda: GilbertElliott(0.2, 0.3, 0.05, 0.5)],
-    ids=["bitflip", "drop-bitflip", "gilbert-elliott"],
+    [lambda: BitFlip(0.1, 0.05), lambda: BitFlip(0.4, 0.3), lambda: MessageDrop(0.2) | BitFlip(0.3),
+     lambda: GilbertElliott(0.2, 0.3, 0.05, 0.5)],
+    ids=["bitflip", "dense-bitflip", "drop-bitflip", "gilbert-elliott"],
 )
 def test_received_bytes_delivers_what_the_array_call_does(make_model):
-    """Calls on bytes and on arrays, mixed, deliver what array calls alone do from the same draws: across blocks,
-    for a new shape, after a reseed and for calls too large for masks; a stateful model is passed through."""
+    """Calls on bytes (with and without the sent integer) and on arrays, mixed, deliver what array calls alone do
+    from the same draws: across blocks, for a new shape, after a reseed and for calls too large for masks; a stateful
+    model is passed through."""
     on_arrays, mixed = DrawnAhead(make_model(), block_bits=800), DrawnAhead(make_model(), block_bits=800)
     if on_arrays.memoryless:
         shapes = [(2, 1, 40)] * 25 + [(3, 2, 8)] * 10 + [(2, 1, 40)] * 5 + [(4, 3, 200)] * 2
@@ -407,12 +412,20 @@ def test_received_bytes_delivers_what_the_array_call_does(make_model):
         bits = random_bits(shape, seed=40 + t)
         expected = on_arrays(bits, rng_arrays)
         if t % 3:
-            received = mixed.received_bytes(bits.tobytes(), shape, rng_mixed)
+            sent_int = int.from_bytes(bits.tobytes(), "little") if t % 2 else None
+            received = mixed.received_bytes(bits.tobytes(), shape, rng_mixed, sent_int)
             assert type(received) is bytes
             np.testing.assert_array_equal(np.frombuffer(received, np.bool_).reshape(shape), expected)
         else:
             np.testing.assert_array_equal(mixed(bits, rng_mixed), expected)
     assert on_arrays.calls_left == mixed.calls_left
+
+
+def test_received_of_code_is_the_bit_each_sent_bit_and_pair_of_flips_deliver():
+    for sent, if_zero, if_one in itertools.product((0, 1), repeat=3):
+        expected = if_zero if sent == 0 else 1 - if_one
+        assert RECEIVED_OF_CODE[sent + 2 * if_zero + 4 * if_one] == expected
+    assert len(RECEIVED_OF_CODE) == 256
 
 
 def test_drawn_ahead_refuses_bad_arguments():

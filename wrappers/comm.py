@@ -158,14 +158,16 @@ ROWS_PER_CHUNK = 64
 
 
 class _ReceivedRows:
-    """Each step's received messages as a fresh writable int8 ``(K, (K-1)*bits)`` array, cut from a shared chunk.
+    """Each step's received messages as fresh writable int8 rows of ``(K-1)*bits``, one per receiver, cut from a shared
+    chunk.
 
-    Writing the bytes into the next slot of a chunk of :data:`ROWS_PER_CHUNK` steps and returning a view of it takes
+    Writing the bytes into the next slot of a chunk of :data:`ROWS_PER_CHUNK` steps and handing out views of it takes
     0.15–0.3 µs less of a two-agent step than a fresh ``np.frombuffer(bytearray(received))`` and a reshape (~0.8 µs
-    hot, numpy's per-call cost at 80 bits). A slot is written once: a later step never changes an array handed out
-    earlier. A chunk is freed when no array cut from it is left, so an observation held on to keeps its chunk (64
-    steps' messages, 5 KiB at two agents and 40 bits) alive. Pickling drops the current chunk; the next call starts a
-    new one.
+    hot, numpy's per-call cost at 80 bits). A receiver's row is cut from its own column of the chunk
+    (:attr:`by_receiver`), one view per row and none for the step. A slot is written once: a later step never
+    changes an array handed out earlier. A chunk is freed when no array cut from it is left, so an observation held
+    on to keeps its chunk (64 steps' messages, 5 KiB at two agents and 40 bits) alive. Pickling drops the current
+    chunk; the next call starts a new one.
 
     Args:
         row_shape: ``(K, (K-1)*bits)``.
@@ -175,19 +177,25 @@ class _ReceivedRows:
         self._chunk_shape = (ROWS_PER_CHUNK, *row_shape)
         self._size = row_shape[0] * row_shape[1]
         self._next = ROWS_PER_CHUNK
-        self._buffer, self._rows = bytearray(), None
+        self._buffer = bytearray()
+        self.by_receiver: list[np.ndarray] = []
+        """Receiver ``k``'s ``(ROWS_PER_CHUNK, (K-1)*bits)`` column of the current chunk (read after :meth:`take`,
+        which may start a new chunk)."""
 
-    def __call__(self, received: bytes) -> np.ndarray:
-        """The rows of ``received`` (the links' bytes, one 0/1 byte per bit) as a new array."""
+    def take(self, received: bytes) -> int:
+        """Write ``received`` (the links' bytes, one 0/1 byte per bit) into the next slot; returns the slot, whose
+        row for receiver ``k`` is ``by_receiver[k][slot]``. (A method, not ``__call__``: calling an instance goes
+        through a slot that costs ~800 instructions more per call, measured.)"""
         index = self._next
         if index == ROWS_PER_CHUNK:
             self._buffer = bytearray(ROWS_PER_CHUNK * self._size)
-            self._rows = np.frombuffer(self._buffer, np.int8).reshape(self._chunk_shape)
+            chunk = np.frombuffer(self._buffer, np.int8).reshape(self._chunk_shape)
+            self.by_receiver = [chunk[:, receiver] for receiver in range(self._chunk_shape[1])]
             index = 0
         self._next = index + 1
         start = index * self._size
         self._buffer[start : start + self._size] = received
-        return self._rows[index]
+        return index
 
     def __getstate__(self) -> dict:
         # a pickled view would come back detached from its buffer: the copy starts a chunk of its own
@@ -195,6 +203,226 @@ class _ReceivedRows:
 
     def __setstate__(self, state: dict) -> None:
         self.__init__(state["_chunk_shape"][1:])
+
+
+class _Links:
+    """The per-step work of :class:`CommChannel` on one world's links, kept in a plain object.
+
+    A PettingZoo wrapper forwards unknown attributes to its inner env through ``__getattr__``, and CPython does not
+    specialise attribute reads on a class that defines it: each read of the channel's own state costs several times a
+    plain object's, ~0.8 µs of a two-agent noisy step in all (measured by deleting ``BaseParallelWrapper.__getattr__``
+    in a benchmark process). So the channel keeps its public settings and spaces, and hands reset and step to this
+    object, which holds everything a step reads: the inner env, the agents, the drawn-ahead noise and its generator,
+    the last step's links and the received rows.
+
+    Args:
+        env: the inner ParallelEnv.
+        agents: its possible agents (at least two).
+        message_bits: bits per message.
+        noise: the channel model, or None.
+        distance_metric: for noise that depends on distance.
+    """
+
+    def __init__(
+        self, env: ParallelEnv, agents: list, message_bits: int, noise: ChannelNoise | None, distance_metric: str
+    ) -> None:
+        num_agents = len(agents)
+        self.env, self.agents, self.message_bits = env, agents, message_bits
+        self.agent_index = {agent: index for index, agent in enumerate(agents)}
+        self.noise = channel_noise(noise)
+        self.requires_distance = noise is not None and noise.requires_distance
+        self.distance_metric = distance_metric
+        self.rng: np.random.Generator | None = None
+        self.was_reset = False
+        self.link_shape = (num_agents, num_agents - 1)
+        self.link_bits_shape = (*self.link_shape, message_bits)
+        self.stacked_shape = (num_agents * (num_agents - 1), message_bits)
+        self.message_shape = (message_bits,)
+        # the links of the last step as the C-ordered bytes of a bool (K, K-1, bits) array: noise-free, and delivered
+        self.sent_links = self.received_links = bytes(num_agents * (num_agents - 1) * message_bits)
+        self.not_bits = int.from_bytes(b"\xfe" * len(self.sent_links), "little")  # every bit of a byte but its lowest
+        self.senders = np.zeros(num_agents, dtype=bool)
+        self.all_senders = np.ones(num_agents, dtype=bool)
+        self.all_senders.setflags(write=False)
+        self.received_rows = _ReceivedRows((num_agents, (num_agents - 1) * message_bits))
+        self.on_links = link_order(num_agents)
+
+    def as_links(self, link_bytes: bytes) -> np.ndarray:
+        """The links' bytes as a (read-only) bool ``(K, K-1, bits)`` array."""
+        return np.frombuffer(link_bytes, np.bool_).reshape(self.link_bits_shape)
+
+    def last_sent(self) -> np.ndarray:
+        """bool ``(K, bits)``: what each agent sent in the last step."""
+        return unroute(self.as_links(self.sent_links))
+
+    def corrupted_bits(self) -> np.ndarray:
+        """int ``(K,)``: per receiver, the last step's received bits that differ from the sent ones."""
+        return np.count_nonzero(self.as_links(self.received_links) ^ self.as_links(self.sent_links), axis=(1, 2))
+
+    def reset(self, seed: int | None, options: dict | None) -> tuple[dict, dict]:
+        """:meth:`CommChannel.reset` without the corrupted-bit counts."""
+        seed = check_seed("seed", seed)
+        observations, infos = self.env.reset(seed=seed, options=options)
+        if self.noise is not None:
+            self.rng = channel_generator(seed, self.rng)
+            self.noise.reset(self.rng, self.link_shape)
+        self.sent_links = self.received_links = bytes(len(self.sent_links))
+        self.senders = np.zeros(self.senders.shape, dtype=bool)
+        self.was_reset = True
+        return self.with_messages(observations, self.received_links), infos
+
+    def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
+        """:meth:`CommChannel.step` without the corrupted-bit counts."""
+        if type(actions) is not dict and not isinstance(actions, Mapping):
+            raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        if not self.was_reset:
+            raise ValueError("step() called before reset()")
+        env = self.env
+        live_agents = env.agents
+        parts = self.split_every_action(actions, live_agents)
+        if parts is None:  # not one valid action per possible agent: check one by one, which also names the error
+            inner_actions, sent, senders = self.split_some_actions(actions, live_agents)
+            sent_int = None
+        else:
+            (inner_actions, sent, sent_int), senders = parts, None
+        observations, rewards, terminations, truncations, infos = env.step(inner_actions)
+        self.senders = self.all_senders if senders is None else senders
+        noise = self.noise
+        if noise is None:
+            received = sent
+        elif senders is None and not self.requires_distance:  # the common noisy case, on the links' bytes
+            received = noise.received_bytes(sent, self.link_bits_shape, self.rng, sent_int)
+        else:
+            received = self.corrupted(sent, observations, senders)
+        self.sent_links, self.received_links = sent, received
+        return self.with_messages(observations, received), rewards, terminations, truncations, infos
+
+    def corrupted(self, sent: bytes, observations: Mapping[Any, Any], senders: np.ndarray | None) -> bytes:
+        """The links' bytes after the noise, through :func:`wrappers.routing.corrupt_links` (which also silences
+        absent senders): for noise that reads distances, or when some agent did not act."""
+        distance = self.link_distances(observations, senders) if self.requires_distance else None
+        return corrupt_links(self.as_links(sent), self.noise, self.rng, distance, senders).tobytes()
+
+    def split_every_action(
+        self, actions: Mapping[Any, Any], live_agents: list
+    ) -> tuple[dict, bytes, int | None] | None:
+        """The fast path: every possible agent acts with a well-formed action; None otherwise.
+
+        Returns the inner env's actions, in ``possible_agents`` order, and the links' bytes and their integer
+        (:meth:`link_bytes`).
+        """
+        agents = self.agents
+        if len(actions) != len(agents) or len(live_agents) != len(agents):
+            return None
+        inner_actions, messages = {}, []
+        try:
+            for agent in agents:
+                action = actions[agent]
+                if type(action) is not dict or len(action) != 2:
+                    return None
+                inner_actions[agent] = action["action"]
+                messages.append(action["message"])
+        except KeyError:  # the slow path names the missing key
+            return None
+        links = self.link_bytes(messages)
+        return None if links is None else (inner_actions, *links)
+
+    def link_bytes(self, messages: list) -> tuple[bytes, int | None] | None:
+        """The links' bytes of the K messages and, when it was needed to check them, those bytes as a little-endian
+        integer (which the noise reads too); None if a message is malformed (the slow path says which).
+
+        Bool, int8 and uint8 numpy arrays of ``message_bits`` hold one byte per bit: they are joined straight onto
+        the links (:func:`wrappers.routing.link_order`; ``bytes.join`` reads each array's buffer, and refuses one
+        that is not contiguous), and one ``&`` of their integer checks that every byte is 0 or 1. Other messages
+        (lists, wider integers, strided arrays) are stacked onto the links by one ``np.array``, which checks them as
+        integers.
+        """
+        message_shape = self.message_shape
+        for message in messages:
+            if type(message) is not np.ndarray or message.dtype.char not in "?bB" or message.shape != message_shape:
+                return self.stacked_links(messages)
+        try:
+            sent = b"".join(self.on_links(messages))
+        except TypeError:  # a strided array has no contiguous buffer to join
+            return self.stacked_links(messages)
+        sent_int = int.from_bytes(sent, "little")
+        return None if sent_int & self.not_bits else (sent, sent_int)  # a byte other than 0 and 1
+
+    def stacked_links(self, messages: list) -> tuple[bytes, None] | None:
+        """The links' bytes from messages stacked onto the links (:func:`wrappers.routing.stack_on_links`), or None
+        if they are ragged, of the wrong shape, not integers or not all 0 and 1 (the slow path says which)."""
+        try:
+            links = stack_on_links(messages)
+        except (TypeError, ValueError):
+            return None
+        if links.shape != self.stacked_shape:
+            return None
+        clean = _as_bits(links)
+        return None if clean is None else (clean.tobytes(), None)
+
+    def split_some_actions(self, actions: Mapping[Any, Any], live_agents: list) -> tuple[dict, bytes, np.ndarray]:
+        sent = np.zeros((len(self.agents), self.message_bits), dtype=bool)
+        senders = np.zeros(self.senders.shape, dtype=bool)
+        inner_actions = {}
+        for agent, action in actions.items():
+            if agent not in live_agents:
+                raise ValueError(f"got an action for {agent!r}, which is not in env.agents {self.env.agents!r}")
+            index = self.agent_index[agent]
+            inner_actions[agent], sent[index] = self.split_action(agent, action)
+            senders[index] = True
+        return inner_actions, route(sent).tobytes(), senders
+
+    def split_action(self, agent: Any, action: Any) -> tuple[Any, np.ndarray]:
+        if not isinstance(action, Mapping):
+            raise TypeError(
+                f"the action of {agent!r} must be a dict with keys {ACTION_KEYS}, "
+                f"got {type(action).__name__} {action!r}"
+            )
+        if len(action) != len(ACTION_KEYS) or action.keys() != _ACTION_KEY_SET:
+            raise ValueError(f"the action of {agent!r} must have exactly the keys {ACTION_KEYS}, got {list(action)}")
+        message = action["message"]
+        if type(message) is not np.ndarray:
+            message = np.asarray(message)
+        kind = message.dtype.kind
+        if kind not in "biu":
+            raise TypeError(
+                f"the message of {agent!r} must be an int or bool array of 0/1, got dtype {message.dtype}: "
+                f"{action['message']!r}"
+            )
+        if message.shape != (self.message_bits,):
+            raise ValueError(
+                f"the message of {agent!r} must have shape ({self.message_bits},), got shape {message.shape}"
+            )
+        if _as_bits(message) is None:
+            not_binary = (message != 0) & (message != 1)
+            raise ValueError(
+                f"the message of {agent!r} must contain only 0 and 1, got values {np.unique(message[not_binary])}"
+            )
+        return action["action"], message
+
+    def link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray | None) -> np.ndarray:
+        positions = self.env.unwrapped.agent_positions()
+        needed = set(observations) | {
+            agent for agent, index in self.agent_index.items() if senders is None or senders[index]
+        }
+        missing = sorted(map(str, needed - set(positions)))
+        if missing:
+            raise ValueError(f"agent_positions() must give the position of {missing}, got {dict(positions)!r}")
+        grid = np.zeros((len(self.agent_index), 2), dtype=np.int64)
+        for agent, position in positions.items():
+            grid[self.agent_index[agent]] = position
+        return link_distance(grid, self.distance_metric)
+
+    def with_messages(self, observations: Mapping[Any, Any], received: bytes) -> dict:
+        """Fresh ``{"observation", "messages"}`` dicts; each agent's messages are a view of its row of a new int8
+        array of the ``received`` links' bytes (:class:`_ReceivedRows`)."""
+        rows = self.received_rows
+        slot = rows.take(received)
+        by_receiver, index = rows.by_receiver, self.agent_index
+        nested = {}
+        for agent, observation in observations.items():
+            nested[agent] = {"observation": observation, "messages": by_receiver[index[agent]][slot]}
+        return nested
 
 
 def _draw_bit_strip(bits: np.ndarray, width: int) -> np.ndarray:
@@ -300,10 +528,6 @@ class CommChannel(_ChannelWrapper):
             )
         super().__init__(env)
         self.message_bits = message_bits
-        self._noise = channel_noise(noise)
-        self._rng: np.random.Generator | None = None
-        self._was_reset = False
-        self._agent_index = {agent: index for index, agent in enumerate(agents)}
         shared_action_space = spaces.Dict(action=action_space, message=bit_space(self.message_space, message_bits))
         shared_observation_space = spaces.Dict(
             observation=observation_space,
@@ -311,20 +535,7 @@ class CommChannel(_ChannelWrapper):
         )
         self.action_spaces = dict.fromkeys(agents, shared_action_space)
         self.observation_spaces = dict.fromkeys(agents, shared_observation_space)
-        self._agents = agents
-        self._link_shape = (len(agents), len(agents) - 1)
-        self._link_bits_shape = (*self._link_shape, message_bits)
-        self._row_shape = (len(agents), (len(agents) - 1) * message_bits)
-        self._stacked_shape = (len(agents) * (len(agents) - 1), message_bits)
-        self._message_shape = (message_bits,)
-        # the links of the last step as the C-ordered bytes of a bool (K, K-1, bits) array: noise-free, and delivered
-        self._sent_links = self._received_links = bytes(int(np.prod(self._link_bits_shape)))
-        self._senders = np.zeros(len(agents), dtype=bool)
-        self._all_senders = np.ones(len(agents), dtype=bool)
-        self._all_senders.setflags(write=False)
-        self._requires_distance = noise is not None and noise.requires_distance
-        self._received_rows = _ReceivedRows(self._row_shape)
-        self._on_links = link_order(len(agents))
+        self._links = _Links(env, agents, message_bits, noise, self.distance_metric)
 
     def observation_space(self, agent: Any) -> spaces.Dict:
         """The shared ``Dict(observation=..., messages=MultiBinary((K-1)*bits))`` space.
@@ -359,25 +570,18 @@ class CommChannel(_ChannelWrapper):
     @property
     def last_messages(self) -> np.ndarray:
         """int8 ``(K, bits)`` copy of what each agent sent in the last step (zeros after reset and for non-senders)."""
-        return self._last_sent().astype(np.int8)
-
-    def _last_sent(self) -> np.ndarray:
-        return unroute(self._as_links(self._sent_links))
-
-    def _as_links(self, link_bytes: bytes) -> np.ndarray:
-        """The links' bytes as a (read-only) bool ``(K, K-1, bits)`` array."""
-        return np.frombuffer(link_bytes, np.bool_).reshape(self._link_bits_shape)
+        return self._links.last_sent().astype(np.int8)
 
     @property
     def last_senders(self) -> np.ndarray:
         """bool ``(K,)`` copy: which agents acted (and so sent a message) in the last step."""
-        return self._senders.copy()
+        return self._links.senders.copy()
 
     @property
     def last_corrupted_bits(self) -> np.ndarray:
         """int ``(K,)``: per receiver, in ``possible_agents`` order, the bits of the last step's received messages
         that differ from the sent ones (zeros after reset, and always for a noise-free channel)."""
-        return np.count_nonzero(self._as_links(self._received_links) ^ self._as_links(self._sent_links), axis=(1, 2))
+        return self._links.corrupted_bits()
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         """Reset the inner env and, with noise, (re)seed the channel's generator and reset the noise model.
@@ -397,17 +601,10 @@ class CommChannel(_ChannelWrapper):
         Example:
             >>> obs, infos = env.reset(seed=0)  # doctest: +SKIP
         """
-        seed = check_seed("seed", seed)
-        observations, infos = self.env.reset(seed=seed, options=options)
-        if self._noise is not None:
-            self._rng = channel_generator(seed, self._rng)
-            self._noise.reset(self._rng, self._link_shape)
-        self._sent_links = self._received_links = bytes(len(self._sent_links))
-        self._senders = np.zeros(self._senders.shape, dtype=bool)
-        self._was_reset = True
+        observations, infos = self._links.reset(seed, options)
         if self.count_corrupted:
             infos = self._with_counts(infos, observations)
-        return self._with_messages(observations, self._received_links), infos
+        return observations, infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
         """Step the inner env with the ``"action"`` parts and deliver the ``"message"`` parts (through the noise).
@@ -430,153 +627,14 @@ class CommChannel(_ChannelWrapper):
             >>> actions = {a: {"action": 0, "message": np.ones(40, np.int8)} for a in env.agents}  # doctest: +SKIP
             >>> obs, rewards, terminations, truncations, infos = env.step(actions)  # doctest: +SKIP
         """
-        if type(actions) is not dict and not isinstance(actions, Mapping):
-            raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
-        if not self._was_reset:
-            raise ValueError("step() called before reset()")
-        live_agents = self.env.agents
-        parts = self._split_every_action(actions, live_agents)
-        if parts is None:  # not one valid action per possible agent: check one by one, which also names the error
-            inner_actions, sent, senders = self._split_some_actions(actions, live_agents)
-        else:
-            (inner_actions, sent), senders = parts, None
-        observations, rewards, terminations, truncations, infos = self.env.step(inner_actions)
-        self._senders = self._all_senders if senders is None else senders
-        if self._noise is None:
-            received = sent
-        elif senders is None and not self._requires_distance:  # the common noisy case, on the links' bytes
-            received = self._noise.received_bytes(sent, self._link_bits_shape, self._rng)
-        else:
-            received = self._corrupted(sent, observations, senders)
-        self._sent_links, self._received_links = sent, received
+        observations, rewards, terminations, truncations, infos = self._links.step(actions)
         if self.count_corrupted:
             infos = self._with_counts(infos, observations)
-        return self._with_messages(observations, received), rewards, terminations, truncations, infos
-
-    def _corrupted(self, sent: bytes, observations: Mapping[Any, Any], senders: np.ndarray | None) -> bytes:
-        """The links' bytes after the noise, through :func:`wrappers.routing.corrupt_links` (which also silences
-        absent senders): for noise that reads distances, or when some agent did not act."""
-        distance = self._link_distances(observations, senders) if self._requires_distance else None
-        return corrupt_links(self._as_links(sent), self._noise, self._rng, distance, senders).tobytes()
-
-    def _split_every_action(self, actions: Mapping[Any, Any], live_agents: list) -> tuple[dict, bytes] | None:
-        """The fast path: every possible agent acts with a well-formed action; None otherwise.
-
-        Returns the inner env's actions, in ``possible_agents`` order, and the links' bytes (:meth:`_link_bytes`).
-        """
-        agents = self._agents
-        if len(actions) != len(agents) or len(live_agents) != len(agents):
-            return None
-        inner_actions, messages = {}, []
-        try:
-            for agent in agents:
-                action = actions[agent]
-                if type(action) is not dict or len(action) != 2:
-                    return None
-                inner_actions[agent] = action["action"]
-                messages.append(action["message"])
-        except KeyError:  # the slow path names the missing key
-            return None
-        sent = self._link_bytes(messages)
-        return None if sent is None else (inner_actions, sent)
-
-    def _link_bytes(self, messages: list) -> bytes | None:
-        """The links' bytes of the K messages, or None if one is malformed (the slow path says which).
-
-        When every message is a bool, int8 or uint8 numpy array of ``message_bits`` (its bytes are its bits), their
-        bytes go straight onto the links (:func:`wrappers.routing.link_order`) and one ``translate`` checks them all;
-        other messages (lists, wider integers) are stacked onto the links by one ``np.array``, which checks them as
-        integers.
-        """
-        message_shape = self._message_shape
-        chunks = []
-        for message in messages:
-            if type(message) is not np.ndarray or message.dtype.char not in "?bB" or message.shape != message_shape:
-                return self._stacked_links(messages)
-            chunks.append(message.tobytes())  # bool, int8 or uint8: one byte per bit
-        sent = b"".join(self._on_links(chunks))
-        return None if sent.translate(None, _ZERO_ONE_BYTES) else sent  # a byte other than 0 and 1
-
-    def _stacked_links(self, messages: list) -> bytes | None:
-        """The links' bytes from messages stacked onto the links (:func:`wrappers.routing.stack_on_links`), or None
-        if they are ragged, of the wrong shape, not integers or not all 0 and 1 (the slow path says which)."""
-        try:
-            links = stack_on_links(messages)
-        except (TypeError, ValueError):
-            return None
-        if links.shape != self._stacked_shape:
-            return None
-        clean = _as_bits(links)
-        return None if clean is None else clean.tobytes()
-
-    def _split_some_actions(
-        self, actions: Mapping[Any, Any], live_agents: list
-    ) -> tuple[dict, bytes, np.ndarray]:
-        sent = np.zeros((len(self._agents), self.message_bits), dtype=bool)
-        senders = np.zeros(self._senders.shape, dtype=bool)
-        inner_actions = {}
-        for agent, action in actions.items():
-            if agent not in live_agents:
-                raise ValueError(f"got an action for {agent!r}, which is not in env.agents {self.env.agents!r}")
-            index = self._agent_index[agent]
-            inner_actions[agent], sent[index] = self._split_action(agent, action)
-            senders[index] = True
-        return inner_actions, route(sent).tobytes(), senders
-
-    def _split_action(self, agent: Any, action: Any) -> tuple[Any, np.ndarray]:
-        if not isinstance(action, Mapping):
-            raise TypeError(
-                f"the action of {agent!r} must be a dict with keys {ACTION_KEYS}, "
-                f"got {type(action).__name__} {action!r}"
-            )
-        if len(action) != len(ACTION_KEYS) or action.keys() != _ACTION_KEY_SET:
-            raise ValueError(f"the action of {agent!r} must have exactly the keys {ACTION_KEYS}, got {list(action)}")
-        message = action["message"]
-        if type(message) is not np.ndarray:
-            message = np.asarray(message)
-        kind = message.dtype.kind
-        if kind not in "biu":
-            raise TypeError(
-                f"the message of {agent!r} must be an int or bool array of 0/1, got dtype {message.dtype}: "
-                f"{action['message']!r}"
-            )
-        if message.shape != (self.message_bits,):
-            raise ValueError(
-                f"the message of {agent!r} must have shape ({self.message_bits},), got shape {message.shape}"
-            )
-        if _as_bits(message) is None:
-            not_binary = (message != 0) & (message != 1)
-            raise ValueError(
-                f"the message of {agent!r} must contain only 0 and 1, got values {np.unique(message[not_binary])}"
-            )
-        return action["action"], message
-
-    def _link_distances(self, observations: Mapping[Any, Any], senders: np.ndarray | None) -> np.ndarray:
-        positions = self.env.unwrapped.agent_positions()
-        needed = set(observations) | {
-            agent for agent, index in self._agent_index.items() if senders is None or senders[index]
-        }
-        missing = sorted(map(str, needed - set(positions)))
-        if missing:
-            raise ValueError(f"agent_positions() must give the position of {missing}, got {dict(positions)!r}")
-        grid = np.zeros((len(self._agent_index), 2), dtype=np.int64)
-        for agent, position in positions.items():
-            grid[self._agent_index[agent]] = position
-        return link_distance(grid, self.distance_metric)
-
-    def _with_messages(self, observations: Mapping[Any, Any], received: bytes) -> dict:
-        """Fresh ``{"observation", "messages"}`` dicts; each agent's messages are a view of its row of a new int8
-        array of the ``received`` links' bytes (:class:`_ReceivedRows`)."""
-        rows = self._received_rows(received)
-        index = self._agent_index
-        nested = {}
-        for agent, observation in observations.items():
-            nested[agent] = {"observation": observation, "messages": rows[index[agent]]}
-        return nested
+        return observations, rewards, terminations, truncations, infos
 
     def _with_counts(self, infos: Mapping[Any, Any], observations: Mapping[Any, Any]) -> dict:
         """The infos, with the last step's corrupted-bit count added for every agent that observes."""
-        corrupted, index = self.last_corrupted_bits.tolist(), self._agent_index
+        corrupted, index = self.last_corrupted_bits.tolist(), self._links.agent_index
         return {
             agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
             for agent, info in infos.items()
@@ -594,11 +652,11 @@ class CommChannel(_ChannelWrapper):
         """
         frame = self.env.render()
         if isinstance(frame, np.ndarray) and frame.ndim == 3:
-            return _stack_under(frame, _draw_bit_strip(self._last_sent(), frame.shape[1]))
+            return _stack_under(frame, _draw_bit_strip(self._links.last_sent(), frame.shape[1]))
         if isinstance(frame, str):
             lines = [
                 f"{agent}: {''.join(map(str, bits))}"
-                for agent, bits in zip(self._agent_index, self.last_messages, strict=True)
+                for agent, bits in zip(self.possible_agents, self.last_messages, strict=True)
             ]
             return frame.rstrip("\n") + "\n" + "\n".join(lines) + "\n"
         return frame

@@ -793,6 +793,13 @@ class Compose(ChannelNoise):
         return f"Compose({', '.join(repr(model) for model in self.models)})"
 
 
+RECEIVED_OF_CODE = bytes(
+    (code >> 1 & 1 if code & 1 == 0 else 1 - (code >> 2 & 1)) if code < 8 else 0 for code in range(256)
+)
+"""The bit that arrives for each byte ``sent + 2·if_zero + 4·if_one`` (:meth:`DrawnAhead.received_bytes`): a sent 0
+arrives as ``if_zero``, a sent 1 as ``1 - if_one``; a ``bytes.translate`` table (codes from 8 up never occur)."""
+
+
 class DrawnAhead(ChannelNoise):
     """Draw a memoryless model's flips for many calls in one go and hand them out one call at a time.
 
@@ -838,7 +845,7 @@ class DrawnAhead(ChannelNoise):
         self._shape: tuple[int, ...] | None = None
         self._rng: np.random.Generator | None = None
         self._if_zero = self._informative = np.zeros((0,), dtype=bool)
-        self._mask_bytes: tuple[bytes, bytes] | None = None  # both masks' bytes, made when received_bytes reads them
+        self._codes: list[int] | None = None  # each call's flip codes as an int, made when received_bytes reads them
         self._sparse: SparseFlipBlock | None = None  # the block when it holds positions rather than masks
         self._next = self._calls = 0
 
@@ -895,32 +902,50 @@ class DrawnAhead(ChannelNoise):
             return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this path
         return self._sparse.deliver(bits, index, overwrite=overwrite)
 
-    def received_bytes(self, sent: bytes, shape: tuple[int, ...], rng: np.random.Generator) -> bytes:
+    def received_bytes(
+        self, sent: bytes, shape: tuple[int, ...], rng: np.random.Generator, sent_int: int | None = None
+    ) -> bytes:
         """:meth:`__call__` on bytes: what arrives for the bits whose C-ordered bytes are ``sent``, as bytes.
 
-        ``sent`` holds one byte, 0 or 1, per bit of a bool array of ``shape`` (the caller checks both); the result is
-        the bytes of what ``__call__`` returns for that array from the same draws, so the two may be mixed from call to
-        call. On one world's links (80 bits) numpy's per-call cost is most of a call: here a block of masks serves
-        each call as two slices of its bytes read as integers, where ``&`` and ``^`` act on every byte at once. A call
-        that a block of masks does not serve (a model that is not memoryless, bits of more than half ``block_bits``,
-        or any call while a block of positions is current) goes through ``__call__``.
+        ``sent`` holds one byte, 0 or 1, per bit of a bool array of ``shape`` (the caller checks both); ``sent_int``,
+        when the caller has it, is ``int.from_bytes(sent, "little")``. The result is the bytes of what ``__call__``
+        returns for that array from the same draws, so the two may be mixed from call to call.
+
+        On one world's links (80 bits) numpy's per-call cost is most of a call, so a block of masks serves each call
+        as one integer of flip codes, a byte ``2·if_zero + 4·if_one`` per bit (:meth:`_flip_codes`). Added to the
+        sent bytes read as an integer, it makes every byte ``sent + 2·if_zero + 4·if_one`` (below 8, so no byte
+        carries into the next), which one ``translate`` (:data:`RECEIVED_OF_CODE`) turns into the bit that arrives.
+        A call that a block of masks does not serve (a model that is not memoryless, bits of more than half
+        ``block_bits``, or any call while a block of positions is current) goes through ``__call__``.
 
         Example:
             >>> noise, rng = DrawnAhead(BitFlip(1.0, 0.0)), np.random.default_rng(0)
             >>> list(noise.received_bytes(bytes([0, 1, 1]), (1, 1, 3), rng))  # every 0 flips, no 1 does
             [1, 1, 1]
         """
-        size = len(sent)
-        if self._sparse is not None or not self.memoryless or size * 2 > self.block_bits:
-            return self(np.frombuffer(sent, np.bool_).reshape(shape), rng).tobytes()
-        index = self._next_mask_call(shape, rng)
-        if self._mask_bytes is None:  # the block's first call on bytes
-            self._mask_bytes = (self._if_zero.tobytes(), self._informative.tobytes())
-        start = index * size
-        if_zero_bytes, informative_bytes = self._mask_bytes
-        if_zero = int.from_bytes(if_zero_bytes[start : start + size], "little")
-        informative = int.from_bytes(informative_bytes[start : start + size], "little")
-        return (if_zero ^ (int.from_bytes(sent, "little") & informative)).to_bytes(size, "little")
+        size, codes, index = len(sent), self._codes, self._next
+        # codes exist only for a current block of masks (of this model, memoryless, for bits this small)
+        if codes is None or index == self._calls or rng is not self._rng or shape != self._shape:
+            if self._sparse is not None or not self.memoryless or size * 2 > self.block_bits:
+                return self(np.frombuffer(sent, np.bool_).reshape(shape), rng).tobytes()
+            index = self._next_mask_call(shape, rng)
+            codes = self._codes
+            if codes is None:  # the block's first call on bytes
+                codes = self._codes = self._flip_codes(size)
+        else:
+            self._next = index + 1
+        if sent_int is None:
+            sent_int = int.from_bytes(sent, "little")
+        return (sent_int + codes[index]).to_bytes(size, "little").translate(RECEIVED_OF_CODE)
+
+    def _flip_codes(self, size: int) -> list[int]:
+        """Each call's flip codes in the current block of masks, ``2·if_zero + 4·if_one`` per bit, as one
+        little-endian integer of ``size`` bytes per call, made once per block."""
+        if_zero = self._if_zero.reshape(self._calls, size)
+        if_one = if_zero == self._informative.reshape(self._calls, size)  # informative: if_zero == if_one
+        data = (if_zero.view(np.uint8) * np.uint8(2) + if_one.view(np.uint8) * np.uint8(4)).tobytes()
+        from_bytes = int.from_bytes
+        return [from_bytes(data[start : start + size], "little") for start in range(0, len(data), size)]
 
     def _next_mask_call(self, shape: tuple[int, ...], rng: np.random.Generator) -> int:
         """The index of the next call in the current block of masks, after drawing a new block if that one is used
@@ -943,7 +968,7 @@ class DrawnAhead(ChannelNoise):
     ) -> int:
         """Make a new block current: ``calls`` calls on bits of ``shape`` from ``rng``; returns its first index, 0."""
         self._shape, self._rng, self._calls, self._next, self._sparse = shape, rng, calls, 0, sparse
-        self._mask_bytes = None
+        self._codes = None
         if sparse is not None:
             self._if_zero = self._informative = np.zeros((0,), dtype=bool)  # let the last block of masks go
         return 0
@@ -963,6 +988,7 @@ p = 0.1), 3 calls at N = 16384, one call for arrays of more than 2**22."""
 
 __all__ = [
     "NOISE_MODELS",
+    "RECEIVED_OF_CODE",
     "BitFlip",
     "ChannelNoise",
     "Compose",

@@ -53,11 +53,12 @@ class HiddenGoalWorld(GridWorld):
         world.own_base = self._own_plane_base[0].tolist()
 
     def _write_step_obs_one(self, prev: list[int], pos: list[int], world) -> None:
-        obs, one, zero = world.obs_view, world.one, world.zero
-        for base, before, after in zip(world.own_base, prev, pos):
+        obs, one, zero, own_base = world.obs_view, world.one, world.zero, world.own_base
+        for i in range(len(pos)):  # indices: cheaper than a zip of three lists at K = 2
+            before, after = prev[i], pos[i]
             if before != after:
-                obs[base + before] = zero
-                obs[base + after] = one
+                obs[own_base[i] + before] = zero
+                obs[own_base[i] + after] = one
 
     def _after_single_world_steps(self) -> None:
         super()._after_single_world_steps()
