@@ -432,6 +432,12 @@ def test_noisy_channel_leaves_infos_alone_unless_counting():
     assert env.last_corrupted_bits.tolist() == [4, 4]
     with pytest.raises(TypeError, match="count_corrupted"):
         CommChannel(LineWalk(num_agents=2), 4, noise=BitFlip(1.0), count_corrupted=1)
+    env.count_corrupted = True  # settable after construction, and checked
+    _, _, _, _, infos = env.step(comm_actions({a: np.zeros(4, np.int8) for a in env.agents}))
+    assert infos == {"walker_0": {"steps": 2, "corrupted_bits": 4}, "walker_1": {"steps": 2, "corrupted_bits": 4}}
+    with pytest.raises(TypeError, match="count_corrupted"):
+        env.count_corrupted = "yes"
+    assert env.count_corrupted is True
 
 
 @pytest.mark.parametrize("dtype", [np.int8, np.uint8, np.int16, np.int64, bool])

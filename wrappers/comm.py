@@ -221,12 +221,20 @@ class _Links:
         message_bits: bits per message.
         noise: the channel model, or None.
         distance_metric: for noise that depends on distance.
+        count_corrupted: whether infos carry ``"corrupted_bits"``.
     """
 
     def __init__(
-        self, env: ParallelEnv, agents: list, message_bits: int, noise: ChannelNoise | None, distance_metric: str
+        self,
+        env: ParallelEnv,
+        agents: list,
+        message_bits: int,
+        noise: ChannelNoise | None,
+        distance_metric: str,
+        count_corrupted: bool,
     ) -> None:
         num_agents = len(agents)
+        self.count_corrupted = count_corrupted
         self.env, self.agents, self.message_bits = env, agents, message_bits
         self.agent_index = {agent: index for index, agent in enumerate(agents)}
         self.noise = channel_noise(noise)
@@ -260,7 +268,7 @@ class _Links:
         return np.count_nonzero(self.as_links(self.received_links) ^ self.as_links(self.sent_links), axis=(1, 2))
 
     def reset(self, seed: int | None, options: dict | None) -> tuple[dict, dict]:
-        """:meth:`CommChannel.reset` without the corrupted-bit counts."""
+        """:meth:`CommChannel.reset`."""
         seed = check_seed("seed", seed)
         observations, infos = self.env.reset(seed=seed, options=options)
         if self.noise is not None:
@@ -269,10 +277,12 @@ class _Links:
         self.sent_links = self.received_links = bytes(len(self.sent_links))
         self.senders = np.zeros(self.senders.shape, dtype=bool)
         self.was_reset = True
+        if self.count_corrupted:
+            infos = self.with_counts(infos, observations)
         return self.with_messages(observations, self.received_links), infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
-        """:meth:`CommChannel.step` without the corrupted-bit counts."""
+        """:meth:`CommChannel.step`."""
         if type(actions) is not dict and not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         if not self.was_reset:
@@ -295,6 +305,8 @@ class _Links:
         else:
             received = self.corrupted(sent, observations, senders)
         self.sent_links, self.received_links = sent, received
+        if self.count_corrupted:
+            infos = self.with_counts(infos, observations)
         return self.with_messages(observations, received), rewards, terminations, truncations, infos
 
     def corrupted(self, sent: bytes, observations: Mapping[Any, Any], senders: np.ndarray | None) -> bytes:
@@ -424,6 +436,14 @@ class _Links:
             nested[agent] = {"observation": observation, "messages": by_receiver[index[agent]][slot]}
         return nested
 
+    def with_counts(self, infos: Mapping[Any, Any], observations: Mapping[Any, Any]) -> dict:
+        """The infos, with the last step's corrupted-bit count added for every agent that observes."""
+        corrupted, index = self.corrupted_bits().tolist(), self.agent_index
+        return {
+            agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
+            for agent, info in infos.items()
+        }
+
 
 def _draw_bit_strip(bits: np.ndarray, width: int) -> np.ndarray:
     """Rows of black (0) / white (1) squares, one row per agent, on a grey background, at least ``width`` wide."""
@@ -514,7 +534,7 @@ class CommChannel(_ChannelWrapper):
         message_bits = positive_int("message_bits", message_bits)
         self.noise = check_noise(noise)
         self.distance_metric = check_distance_metric(distance_metric)
-        self.count_corrupted = check_bool("count_corrupted", count_corrupted)
+        count_corrupted = check_bool("count_corrupted", count_corrupted)
         self.message_space = check_choice("message_space", message_space, MESSAGE_SPACES)
         agents = list(env.possible_agents)
         if len(agents) < 2:
@@ -535,7 +555,16 @@ class CommChannel(_ChannelWrapper):
         )
         self.action_spaces = dict.fromkeys(agents, shared_action_space)
         self.observation_spaces = dict.fromkeys(agents, shared_observation_space)
-        self._links = _Links(env, agents, message_bits, noise, self.distance_metric)
+        self._links = _Links(env, agents, message_bits, noise, self.distance_metric, count_corrupted)
+
+    @property
+    def count_corrupted(self) -> bool:
+        """Whether infos carry ``"corrupted_bits"`` (settable; a bool)."""
+        return self._links.count_corrupted
+
+    @count_corrupted.setter
+    def count_corrupted(self, value: bool) -> None:
+        self._links.count_corrupted = check_bool("count_corrupted", value)
 
     def observation_space(self, agent: Any) -> spaces.Dict:
         """The shared ``Dict(observation=..., messages=MultiBinary((K-1)*bits))`` space.
@@ -601,10 +630,7 @@ class CommChannel(_ChannelWrapper):
         Example:
             >>> obs, infos = env.reset(seed=0)  # doctest: +SKIP
         """
-        observations, infos = self._links.reset(seed, options)
-        if self.count_corrupted:
-            infos = self._with_counts(infos, observations)
-        return observations, infos
+        return self._links.reset(seed, options)
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
         """Step the inner env with the ``"action"`` parts and deliver the ``"message"`` parts (through the noise).
@@ -627,18 +653,7 @@ class CommChannel(_ChannelWrapper):
             >>> actions = {a: {"action": 0, "message": np.ones(40, np.int8)} for a in env.agents}  # doctest: +SKIP
             >>> obs, rewards, terminations, truncations, infos = env.step(actions)  # doctest: +SKIP
         """
-        observations, rewards, terminations, truncations, infos = self._links.step(actions)
-        if self.count_corrupted:
-            infos = self._with_counts(infos, observations)
-        return observations, rewards, terminations, truncations, infos
-
-    def _with_counts(self, infos: Mapping[Any, Any], observations: Mapping[Any, Any]) -> dict:
-        """The infos, with the last step's corrupted-bit count added for every agent that observes."""
-        corrupted, index = self.last_corrupted_bits.tolist(), self._links.agent_index
-        return {
-            agent: {**info, "corrupted_bits": corrupted[index[agent]]} if agent in observations else info
-            for agent, info in infos.items()
-        }
+        return self._links.step(actions)
 
     def render(self) -> np.ndarray | str | list[Any] | None:
         """Render the inner env and add the last sent messages: a strip of squares per agent under an RGB frame
