@@ -426,8 +426,8 @@ class _Links:
         return link_distance(grid, self.distance_metric)
 
     def with_messages(self, observations: Mapping[Any, Any], received: bytes) -> dict:
-        """Fresh ``{"observation", "messages"}`` dicts; each agent's messages are a view of its row of a new int8
-        array of the ``received`` links' bytes (:class:`_ReceivedRows`)."""
+        """Fresh ``{"observation", "messages"}`` dicts; each agent's messages are a fresh int8 view of its row of the
+        ``received`` links' bytes, written once into the rows' current chunk (:class:`_ReceivedRows`)."""
         rows = self.received_rows
         slot = rows.take(received)
         by_receiver, index = rows.by_receiver, self.agent_index
