@@ -24,6 +24,7 @@ import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 FACES = (
     "hidden-goal",
@@ -111,7 +112,8 @@ def counted_run(face: str, steps: int) -> int:
     command = [*prefix, "valgrind", "--tool=cachegrind", "--cache-sim=no", "--cachegrind-out-file=/dev/null",
                sys.executable, "-m", "examples.step_instructions", "--child", face, "--steps", str(steps)]
     environment = {**os.environ, "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1"}
-    done = subprocess.run(command, capture_output=True, text=True, env=environment, check=True)
+    root = Path(__file__).resolve().parents[1]  # where ``-m examples.step_instructions`` and the packages resolve
+    done = subprocess.run(command, capture_output=True, text=True, env=environment, check=True, cwd=root)
     return instructions_of(done.stderr)
 
 
