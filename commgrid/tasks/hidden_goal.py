@@ -57,8 +57,9 @@ class HiddenGoalWorld(GridWorld):
         for i in range(len(pos)):  # indices: cheaper than a zip of three lists at K = 2
             before, after = prev[i], pos[i]
             if before != after:
-                obs[own_base[i] + before] = zero
-                obs[own_base[i] + after] = one
+                base = own_base[i]
+                obs[base + before] = zero
+                obs[base + after] = one
 
     def _after_single_world_steps(self) -> None:
         super()._after_single_world_steps()
