@@ -86,6 +86,8 @@ ACTION_KEYS = ("action", "message")
 MESSAGE_SPACES = ("multibinary", "multidiscrete")
 _ACTION_KEY_SET = frozenset(ACTION_KEYS)
 _ZERO_ONE_BYTES = b"\x00\x01"
+_BYTE_BIT_DTYPES = frozenset(map(np.dtype, "?bB"))  # dtypes whose arrays hold one byte per bit, joined as they are
+_NDARRAY = np.ndarray  # CPython 3.11 does not specialise reads of numpy's module attributes: ~300 instructions each
 STRIP_BACKGROUND = 128
 BLOCK_BITS = 1 << 16
 """Bits of flip masks both faces draw ahead per block (:class:`wrappers.noise.DrawnAhead`): a block of 64 Ki bits
@@ -163,7 +165,9 @@ class _ReceivedRows:
 
     Writing the bytes into the next slot of a chunk of :data:`ROWS_PER_CHUNK` steps and handing out views of it takes
     0.15–0.3 µs less of a two-agent step than a fresh ``np.frombuffer(bytearray(received))`` and a reshape (~0.8 µs
-    hot, numpy's per-call cost at 80 bits). A receiver's row is cut from its own column of the chunk
+    hot, numpy's per-call cost at 80 bits). The slot is written through a memoryview of the chunk: a ``bytearray``
+    slice assignment first copies a ``bytes`` source into a temporary bytearray (~1,000 instructions more per step,
+    counted). A receiver's row is cut from its own column of the chunk
     (:attr:`by_receiver`), one view per row and none for the step. A slot is written once: a later step never
     changes an array handed out earlier. A chunk is freed when no array cut from it is left, so an observation held
     on to keeps its chunk (64 steps' messages, 5 KiB at two agents and 40 bits) alive. Pickling drops the current
@@ -177,7 +181,7 @@ class _ReceivedRows:
         self._chunk_shape = (ROWS_PER_CHUNK, *row_shape)
         self._size = row_shape[0] * row_shape[1]
         self._next = ROWS_PER_CHUNK
-        self._buffer = bytearray()
+        self._memory = memoryview(bytearray())
         self.by_receiver: list[np.ndarray] = []
         """Receiver ``k``'s ``(ROWS_PER_CHUNK, (K-1)*bits)`` column of the current chunk (read after :meth:`take`,
         which may start a new chunk)."""
@@ -188,13 +192,14 @@ class _ReceivedRows:
         through a slot that costs ~800 instructions more per call, measured.)"""
         index = self._next
         if index == ROWS_PER_CHUNK:
-            self._buffer = bytearray(ROWS_PER_CHUNK * self._size)
-            chunk = np.frombuffer(self._buffer, np.int8).reshape(self._chunk_shape)
+            buffer = bytearray(ROWS_PER_CHUNK * self._size)
+            self._memory = memoryview(buffer)
+            chunk = np.frombuffer(buffer, np.int8).reshape(self._chunk_shape)
             self.by_receiver = [chunk[:, receiver] for receiver in range(self._chunk_shape[1])]
             index = 0
         self._next = index + 1
         start = index * self._size
-        self._buffer[start : start + self._size] = received
+        self._memory[start : start + self._size] = received
         return index
 
     def __getstate__(self) -> dict:
@@ -351,7 +356,7 @@ class _Links:
         """
         message_shape = self.message_shape
         for message in messages:
-            if type(message) is not np.ndarray or message.dtype.char not in "?bB" or message.shape != message_shape:
+            if type(message) is not _NDARRAY or message.dtype not in _BYTE_BIT_DTYPES or message.shape != message_shape:
                 return self.stacked_links(messages)
         try:
             sent = b"".join(self.on_links(messages))
