@@ -626,3 +626,30 @@ def test_actions_in_any_key_order_deliver_alike():
         for agent in forward:
             np.testing.assert_array_equal(forward[agent]["messages"], backward[agent]["messages"])
     assert envs[0].env.received_actions == envs[1].env.received_actions
+
+
+def test_the_bound_step_is_the_documented_step_and_a_subclass_keeps_its_own():
+    """A channel's ``step`` is bound on the instance (a faster call); through the class it delivers the same, and
+    a subclass that overrides ``step`` is not shadowed by it."""
+    rng = np.random.default_rng(3)
+    bound, through_class = (CommChannel(LineWalk(num_agents=3), 8, noise=BitFlip(0.2, 0.1)) for _ in range(2))
+    for env in (bound, through_class):
+        env.reset(seed=5)
+    for _ in range(10):
+        actions = comm_actions(random_messages(bound, rng))
+        got, expected = bound.step(actions), CommChannel.step(through_class, actions)
+        for agent in got[0]:
+            np.testing.assert_array_equal(got[0][agent]["messages"], expected[0][agent]["messages"])
+        assert got[1:] == expected[1:]
+
+    class Counting(CommChannel):
+        steps = 0
+
+        def step(self, actions):
+            self.steps += 1
+            return super().step(actions)
+
+    env = Counting(LineWalk(num_agents=2), 4)
+    env.reset(seed=0)
+    env.step(comm_actions(random_messages(env, rng)))
+    assert env.steps == 1 and "step" not in vars(env)

@@ -299,7 +299,8 @@ class _Links:
             inner_actions, sent, senders = self.split_some_actions(actions, live_agents)
             sent_int = None
         else:
-            (inner_actions, sent, sent_int), senders = parts, None
+            inner_actions, sent, sent_int = parts
+            senders = None
         observations, rewards, terminations, truncations, infos = env.step(inner_actions)
         self.senders = self.all_senders if senders is None else senders
         noise = self.noise
@@ -342,7 +343,7 @@ class _Links:
         except KeyError:  # the slow path names the missing key
             return None
         links = self.link_bytes(messages)
-        return None if links is None else (inner_actions, *links)
+        return None if links is None else (inner_actions, links[0], links[1])
 
     def link_bytes(self, messages: list) -> tuple[bytes, int | None] | None:
         """The links' bytes of the K messages and, when it was needed to check them, those bytes as a little-endian
@@ -561,6 +562,10 @@ class CommChannel(_ChannelWrapper):
         self.action_spaces = dict.fromkeys(agents, shared_action_space)
         self.observation_spaces = dict.fromkeys(agents, shared_observation_space)
         self._links = _Links(env, agents, message_bits, noise, self.distance_metric, count_corrupted)
+        if type(self).step is CommChannel.step:  # a subclass that overrides step keeps its own
+            # the plain object's step, bound on the instance: a call skips the wrapper's frame and its unspecialised
+            # read of ``_links`` (~940 instructions of a noisy two-agent step, counted); :meth:`step` documents it
+            self.step = self._links.step
 
     @property
     def count_corrupted(self) -> bool:

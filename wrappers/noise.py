@@ -953,7 +953,8 @@ class DrawnAhead(ChannelNoise):
         """
         size, codes, index = len(sent), self._codes, self._next
         # codes exist only for a current block of masks (of this model, memoryless, for bits this small)
-        if codes is None or index == self._calls or rng is not self._rng or shape != self._shape:
+        same_shape = shape is self._shape or shape == self._shape  # a caller passes one shape object: ``is`` settles it
+        if codes is None or index == self._calls or rng is not self._rng or not same_shape:
             if self._sparse is not None or not self.memoryless or size * 2 > self.block_bits:
                 return self(np.frombuffer(sent, np.bool_).reshape(shape), rng).tobytes()
             index = self._next_mask_call(shape, rng)
