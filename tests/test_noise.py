@@ -508,23 +508,6 @@ def test_poisson_points_are_the_draws_of_the_piece_by_piece_definition(size, rat
         np.testing.assert_array_equal(g, e)
 
 
-@pytest.mark.parametrize("size", [80, 65_520, 81_920, 3 * 65_536 + 5])
-@pytest.mark.parametrize("calls", [1, 3, 51])
-def test_placed_points_places_alike_one_segment_at_a_time_and_all_at_once(size, calls, monkeypatch):
-    """The loop (which places the last piece from the end) and the array operations over every point give the same
-    positions, whichever the number of pieces and calls."""
-    from wrappers import noise
-
-    draws, bounds = noise.poisson_point_draws(size, (0.1, 0.0526), calls, np.random.default_rng(calls))
-    placed = {}
-    for looped in (0, 10**9):  # every segment at once; one at a time
-        monkeypatch.setattr(noise, "LOOPED_PLACEMENTS", looped)
-        placed[looped] = noise.placed_points(draws, bounds, size)
-    at_once, one_at_a_time = placed[0], placed[10**9]
-    assert at_once.min() >= 0 and at_once.max() < size and at_once.dtype == np.intp
-    np.testing.assert_array_equal(at_once, one_at_a_time % size)
-
-
 def test_uniform_below_is_uniform_including_the_redrawn_values():
     from wrappers.noise import uniform_below
 

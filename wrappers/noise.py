@@ -173,10 +173,7 @@ def placed_points(draws: np.ndarray, bounds: list[int], size: int) -> np.ndarray
 
     A point of a piece is the low bits of its draw plus the piece's offset. The last piece's points are placed as
     indices from the end instead (``-piece + low bits``, one ``|`` with ``-piece``), which numpy's indexing reads as
-    the same entries: ``points % size`` gives the positions in ``[0, size)``. With more than
-    :data:`LOOPED_PLACEMENTS` segments to place (a size of many pieces, such as a block of one world's masks, or many
-    calls), the points of every piece are placed at once, from the start: a mask and an offset repeated over each
-    segment's points, two array operations where the loop takes some per segment.
+    the same entries: ``points % size`` gives the positions in ``[0, size)``.
 
     Example:
         >>> draws, bounds = poisson_point_draws(81_920, (0.1,), 1, np.random.default_rng(0))
@@ -187,14 +184,7 @@ def placed_points(draws: np.ndarray, bounds: list[int], size: int) -> np.ndarray
     first = bounds[0]
     points = draws[first : bounds[-1]].astype(np.intp)
     pieces, placements = len(power_of_two_pieces(size)), _piece_placements(size)
-    segments = len(bounds) - 1
-    if segments // pieces * len(placements) > LOOPED_PLACEMENTS:
-        low_bits, offsets = _piece_masks(size)
-        counts, repeats = np.diff(bounds), segments // pieces
-        points &= np.repeat(np.tile(low_bits, repeats), counts)
-        points += np.repeat(np.tile(offsets, repeats), counts)
-        return points
-    for segment in range(0, segments, pieces):
+    for segment in range(0, len(bounds) - 1, pieces):
         for piece, from_end, low_bits, offset in placements:
             start, end = bounds[segment + piece] - first, bounds[segment + piece + 1] - first
             if start == end:
@@ -207,23 +197,6 @@ def placed_points(draws: np.ndarray, bounds: list[int], size: int) -> np.ndarray
             if offset:
                 hits += offset
     return points
-
-
-LOOPED_PLACEMENTS = 4
-"""Segments that :func:`placed_points` places one at a time (a loop of a few array operations each); more are placed
-in two array operations over all points."""
-
-
-@functools.lru_cache(maxsize=64)
-def _piece_masks(size: int) -> tuple[np.ndarray, np.ndarray]:
-    """For each piece of ``size`` (:func:`power_of_two_pieces`): the mask of its low bits and its offset, as ``intp``
-    arrays (read-only, as they are cached)."""
-    pieces = power_of_two_pieces(size)
-    low_bits = np.array([piece_size - 1 for _, piece_size in pieces], dtype=np.intp)
-    offsets = np.array([offset for offset, _ in pieces], dtype=np.intp)
-    low_bits.setflags(write=False)
-    offsets.setflags(write=False)
-    return low_bits, offsets
 
 
 @functools.lru_cache(maxsize=64)
