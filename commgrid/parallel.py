@@ -169,7 +169,7 @@ class GridParallelEnv(ParallelEnv):
         agent_rewards, team, terminated, truncated = self.world.step_one(_moves(actions, agents, self._pick_actions))
         shared = self._shared
         # one loop over indices fills the five dicts: ~0.9 µs less than dict.fromkeys, zip and a comprehension, an
-        # eighth of a two-agent step, and ~270 instructions less than a zip of the three lists (counted)
+        # eighth of a two-agent step, and ~180 instructions less than a zip of the three lists (counted)
         observations, rewards, terminations, truncations, infos = {}, {}, {}, {}, {}
         agent_observations = self._world_obs.copy()
         for i in range(len(agents)):

@@ -87,7 +87,7 @@ MESSAGE_SPACES = ("multibinary", "multidiscrete")
 _ACTION_KEY_SET = frozenset(ACTION_KEYS)
 _ZERO_ONE_BYTES = b"\x00\x01"
 _BYTE_BIT_DTYPES = frozenset(map(np.dtype, "?bB"))  # dtypes whose arrays hold one byte per bit, joined as they are
-_NDARRAY = np.ndarray  # CPython 3.11 does not specialise reads of numpy's module attributes: ~300 instructions each
+_NDARRAY = np.ndarray  # CPython 3.11 does not specialise reads of numpy's module attributes: ~340 instructions each
 STRIP_BACKGROUND = 128
 BLOCK_BITS = 1 << 16
 """Bits of flip masks both faces draw ahead per block (:class:`wrappers.noise.DrawnAhead`): a block of 64 Ki bits
