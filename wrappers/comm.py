@@ -287,7 +287,8 @@ class _Links:
         return self.with_messages(observations, self.received_links), infos
 
     def step(self, actions: Mapping[Any, Mapping[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
-        """:meth:`CommChannel.step`."""
+        """:meth:`CommChannel.step`, which a channel binds as its own ``step`` (``help(CommChannel.step)`` documents it:
+        arguments, returns and errors)."""
         if type(actions) is not dict and not isinstance(actions, Mapping):
             raise TypeError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
         if not self.was_reset:
