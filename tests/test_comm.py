@@ -633,6 +633,7 @@ def test_the_bound_step_is_the_documented_step_and_a_subclass_keeps_its_own():
     a subclass that overrides ``step`` is not shadowed by it."""
     rng = np.random.default_rng(3)
     bound, through_class = (CommChannel(LineWalk(num_agents=3), 8, noise=BitFlip(0.2, 0.1)) for _ in range(2))
+    assert "step" in vars(bound)
     for env in (bound, through_class):
         env.reset(seed=5)
     for _ in range(10):
