@@ -95,12 +95,15 @@ class ScatterOnlyBlock:
     """What :class:`ScatterOnlyBitFlip` serves in place of a :class:`wrappers.noise.SparseFlipBlock`."""
 
     def __init__(self, points: np.ndarray, size: int) -> None:
-        self.points, self.calls = points.astype(np.intp), max(1, SPARSE_BLOCK_BITS // size)
+        self.points, self.size, self.calls = points.astype(np.intp), size, max(1, SPARSE_BLOCK_BITS // size)
 
     def deliver(self, bits: np.ndarray, call: int, *, overwrite: bool = False) -> np.ndarray:
         received = bits if overwrite else bits.copy()  # the batched face always hands over its routed copy
-        received.reshape(-1)[self.points] = True
+        self.flip(received.reshape(-1), call)
         return received
+
+    def flip(self, flat: np.ndarray, call: int) -> None:
+        flat[self.points] = True
 
 
 def runs(args: Args) -> list[tuple[str, Callable[[], float]]]:

@@ -123,3 +123,26 @@ def test_env_snapshots_leave_the_reused_final_buffers_out():
     restored = GridVectorEnv(HiddenGoal, num_envs=64, size=12, max_cycles=3)
     restore_state(restored, tree, arrays)
     assert_step_alike([venv, restored])
+
+
+def test_snapshots_keep_the_channels_generator_and_read_the_older_plain_states():
+    """The channel's SFC64 keeps its state in an array: the snapshot stays JSON and resumes its draws; a state
+    written as a plain dict (PCG64's, as older snapshots hold it) restores too."""
+    import numpy as np
+
+    from wrappers import BitFlip, VectorCommChannel
+
+    def channel():
+        return VectorCommChannel(GridVectorEnv(HiddenGoal, num_envs=4, size=5), 8, noise=BitFlip(0.1, 0.05))
+
+    venv = channel()
+    venv.reset(seed=3)
+    tree, arrays = capture_state(venv)
+    restored = channel()
+    restore_state(restored, json.loads(json.dumps(tree)), arrays)
+    assert type(restored._rng.bit_generator).__name__ == "SFC64"
+    assert restored._rng.bit_generator.random_raw(4).tolist() == venv._rng.bit_generator.random_raw(4).tolist()
+    older = np.random.Generator(np.random.PCG64(5))
+    tree["state"]["_rng"]["$generator"] = older.bit_generator.state
+    restore_state(restored, tree, arrays)
+    assert restored._rng.bit_generator.random_raw(2).tolist() == older.bit_generator.random_raw(2).tolist()

@@ -8,7 +8,6 @@ import pytest
 
 from wrappers.noise import (
     RECEIVED_OF_CODE,
-    SPARSE_BLOCK_BITS,
     BitFlip,
     ChannelNoise,
     Compose,
@@ -472,22 +471,23 @@ def test_poisson_points_cover_every_power_of_two_piece_at_rate_p():
 
 
 def points_by_definition(size, rates, rng, calls=1):
-    """The sparse sampler written out: every count first (call, process, piece), then every position from one
-    stream of 16-bit draws, each the low bits of its draw within its piece. Returns each call's positions, one array
-    per process."""
+    """The sparse sampler written out: every count first (call, process, piece; the pieces of odd processes in
+    reverse), then every position from one stream of 16-bit draws, each the low bits of its draw within its piece.
+    Returns each call's positions, one array per process."""
     from wrappers.noise import power_of_two_pieces
 
     pieces = power_of_two_pieces(size)
-    counts = [[[int(rng.poisson(-np.log1p(-q) * piece)) if q else 0 for _, piece in pieces] for q in rates]
-              for _ in range(calls)]
+    orders = [pieces[::-1] if process % 2 else pieces for process in range(len(rates))]
+    counts = [[[int(rng.poisson(-np.log1p(-q) * piece)) if q else 0 for _, piece in order]
+               for q, order in zip(rates, orders)] for _ in range(calls)]
     total = int(np.sum(counts))
     draws = rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total].astype(np.int64)
     start, points = 0, []
     for call_counts in counts:
         points.append([])
-        for process_counts in call_counts:
+        for process_counts, order in zip(call_counts, orders):
             process = []
-            for (offset, piece), count in zip(pieces, process_counts):
+            for (offset, piece), count in zip(order, process_counts):
                 process.append(offset + draws[start : start + count] % piece)
                 start += count
             points[-1].append(np.concatenate(process))
@@ -497,7 +497,7 @@ def points_by_definition(size, rates, rng, calls=1):
 @pytest.mark.parametrize("size", [1, 80, 65_536, 81_920, 3 * 65_536 + 5])
 @pytest.mark.parametrize("rates", [(0.1,), (0.05, 0.0526), (0.0, 0.1), (0.2, 0.0, 0.03)])
 def test_poisson_points_are_the_draws_of_the_piece_by_piece_definition(size, rates):
-    """So the stream (and every seeded channel) stays as it was when the sampler is made faster."""
+    """So the stream (and every seeded channel) is the one this definition fixes, however the sampler is made faster."""
     from wrappers.noise import poisson_points
 
     [expected] = points_by_definition(size, rates, np.random.default_rng(size))
@@ -560,13 +560,23 @@ def test_overwrite_delivers_the_same_bits_in_place_and_otherwise_leaves_the_inpu
             assert in_place is scratch or np.shares_memory(in_place, scratch)
 
 
+@pytest.fixture
+def small_sparse_blocks(monkeypatch):
+    """Blocks of positions of 2**22 bits' worth of calls, a quarter of the default, so that a test's few calls span
+    several blocks; returns that size."""
+    import wrappers.noise
+
+    monkeypatch.setattr(wrappers.noise, "SPARSE_BLOCK_BITS", 1 << 22)
+    return 1 << 22
+
+
 @pytest.mark.parametrize("p01, p10", [(0.1, 0.05), (0.02, 0.01), (0.25, 0.25)])
-def test_large_calls_through_drawn_ahead_keep_the_rates(p01, p10):
+def test_large_calls_through_drawn_ahead_keep_the_rates(p01, p10, small_sparse_blocks):
     noise = DrawnAhead(BitFlip(p01, p10))
     bits = random_bits((4096, 2, 1, 40), seed=6)
     rng = np.random.default_rng(7)
     flipped = np.stack([noise(bits, rng) != bits for _ in range(20)])
-    assert SPARSE_BLOCK_BITS // bits.size == 12 and noise.calls_left == 4  # two blocks of positions
+    assert small_sparse_blocks // bits.size == 12 and noise.calls_left == 4  # two blocks of positions
     assert_rate(np.count_nonzero(flipped & ~bits), 20 * np.count_nonzero(~bits), p01)
     assert_rate(np.count_nonzero(flipped & bits), 20 * np.count_nonzero(bits), p10)
     for kind in (bits, ~bits):  # within one kind of sent bit (their rates differ), calls are independent
@@ -596,11 +606,11 @@ def sparse_block_by_definition(model, bits_per_call, rng, calls):
 
 @pytest.mark.parametrize("model", [BitFlip(0.1, 0.05), BitFlip(0.01, 0.2), BitFlip(0.02)], ids=repr)
 @pytest.mark.parametrize("shape", [(4096, 2, 1, 40), (1024, 2, 1, 40), (1000, 3, 2, 40)], ids=str)
-def test_sparse_blocks_deliver_the_draws_of_their_definition(model, shape):
+def test_sparse_blocks_deliver_the_draws_of_their_definition(model, shape, small_sparse_blocks):
     """Across two blocks of positions, on 5 whole pieces, on 65,536 + 16,384 bits (the last piece placed from the
     end) and on 240,000 bits (three whole pieces, then pieces placed by offset and a last one from the end)."""
     bits = random_bits(shape, seed=31)
-    calls_per_block = SPARSE_BLOCK_BITS // bits.size
+    calls_per_block = small_sparse_blocks // bits.size
     ahead, rng, reference_rng = DrawnAhead(model, 1 << 16), np.random.default_rng(32), np.random.default_rng(32)
     expected = [
         *sparse_block_by_definition(model, bits, reference_rng, calls_per_block),
@@ -611,7 +621,31 @@ def test_sparse_blocks_deliver_the_draws_of_their_definition(model, shape):
     assert ahead.calls_left == 0 and rng.random() == reference_rng.random()  # the same draws were made
 
 
-def test_sparse_blocks_continue_identically_after_pickling_mid_block():
+def test_flip_in_place_makes_the_calls_flips_and_declines_what_no_block_of_positions_serves(small_sparse_blocks):
+    """The same flips as ``__call__(overwrite=True)`` on links of any shape of the block's size, the block's
+    bookkeeping shared; False, with nothing changed, for a first call, another generator or size, or masks."""
+    bits = random_bits((4096, 2, 1, 40), seed=41)
+    fast, reference = DrawnAhead(BitFlip(0.1, 0.05)), DrawnAhead(BitFlip(0.1, 0.05))
+    rng, reference_rng = np.random.default_rng(42), np.random.default_rng(42)
+    scratch = bits.copy()
+    assert not fast.flip_in_place(scratch, rng) and np.array_equal(scratch, bits)  # no block yet
+    calls = 2 * (small_sparse_blocks // bits.size) + 3  # three blocks
+    for call in range(calls):
+        want = reference(bits, reference_rng)
+        links = bits.reshape(4096, 80).copy()  # another shape of the same bits
+        if not fast.flip_in_place(links, rng):
+            links = fast(links.reshape(bits.shape), rng, overwrite=True)
+        np.testing.assert_array_equal(links.reshape(bits.shape), want, err_msg=f"call {call}")
+        assert fast.calls_left == reference.calls_left
+    scratch = bits.copy()
+    assert not fast.flip_in_place(scratch, np.random.default_rng(42))  # another generator
+    assert not fast.flip_in_place(scratch[:2048], rng)  # another size
+    masks = DrawnAhead(BitFlip(0.1, 0.05))
+    masks(bits[:1], rng)  # a block of masks
+    assert not masks.flip_in_place(bits[:1].copy(), rng) and np.array_equal(scratch, bits)
+
+
+def test_sparse_blocks_continue_identically_after_pickling_mid_block(small_sparse_blocks):
     import pickle
 
     bits = random_bits((4096, 2, 1, 40), seed=33)
@@ -619,7 +653,7 @@ def test_sparse_blocks_continue_identically_after_pickling_mid_block():
     for _ in range(5):
         ahead(bits, rng)
     clone, clone_rng = pickle.loads(pickle.dumps((ahead, rng)))
-    assert clone.calls_left == ahead.calls_left == SPARSE_BLOCK_BITS // bits.size - 5 == 7
+    assert clone.calls_left == ahead.calls_left == small_sparse_blocks // bits.size - 5 == 7
     for _ in range(20):  # past the block boundary
         np.testing.assert_array_equal(clone(bits, clone_rng), ahead(bits, rng))
 

@@ -87,6 +87,34 @@ def test_both_faces_deliver_the_same_bits(noise_factory):
     assert episodes > 80
 
 
+@pytest.mark.parametrize("num_agents", [2, 3])
+def test_the_batched_face_delivers_what_deliver_does_through_the_same_noise(num_agents):
+    """The face routes, corrupts and lays the links out itself (through ``DrawnAhead.flip_in_place`` while a block
+    of positions serves its calls): the bits of ``wrappers.routing.deliver`` with the same drawn-ahead model and
+    generator, over two blocks of positions and the resets of finished worlds."""
+    from wrappers.comm import channel_noise
+    from wrappers.noise import SPARSE_BLOCK_BITS
+    from wrappers.routing import channel_generator, deliver
+
+    num_envs, bits, seed = 1024, 40, 5
+    venv = VectorCommChannel(GridVectorEnv(HiddenGoal, num_envs, num_agents=num_agents, max_cycles=30), bits,
+                             noise=BitFlip(0.1, 0.05))
+    noise, rng = channel_noise(BitFlip(0.1, 0.05)), channel_generator(seed)
+    venv.reset(seed=seed)
+    links_bits = num_envs * num_agents * (num_agents - 1) * bits
+    steps = SPARSE_BLOCK_BITS // links_bits + 10
+    sampler = np.random.default_rng(6)
+    for step in range(steps):
+        sent = sampler.random((num_envs, num_agents, bits)) < 0.5
+        obs, _, _, _, info = venv.step(np.zeros((num_envs, num_agents), int), sent)
+        want = deliver(sent, noise, rng).view(np.int8)
+        if "final_index" in info:
+            np.testing.assert_array_equal(info["final_messages"], want[info["final_index"]])
+            want[info["final_index"]] = 0
+        np.testing.assert_array_equal(obs["messages"], want, err_msg=f"step {step}")
+    assert noise.calls_left == venv._noise.calls_left < SPARSE_BLOCK_BITS // links_bits - 5  # in the second block
+
+
 def test_batched_timing_routing_and_reset():
     venv = VectorCommChannel(GridVectorEnv(HiddenGoal, 8, num_agents=3, size=5, max_cycles=4), 5)
     obs, _ = venv.reset(seed=0)

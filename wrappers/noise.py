@@ -26,6 +26,9 @@ import numpy as np
 
 from wrappers._checks import positive_int, probability
 
+# module constants: CPython 3.11 does not specialise reads of numpy's module attributes (~340 instructions each)
+_NDARRAY, _BOOL, _INTP = np.ndarray, np.dtype(np.bool_), np.intp
+
 
 class DrawThreshold:
     """An exact Bernoulli(p) test from one random 16-bit draw, refined by a uniform draw on the 1-in-65536 ties.
@@ -129,47 +132,50 @@ def poisson_points(size: int, p: float, rng: np.random.Generator, *more: float) 
         0.1
     """
     draws, bounds = poisson_point_draws(size, (p, *more), 1, rng)
-    points = placed_points(draws, bounds, size)
+    points = placed_points(draws, bounds, size, 1 + len(more))
     points %= size  # the last piece's positions are placed as indices from the end
     if not more:
         return points
     pieces = len(power_of_two_pieces(size))
-    return [points[start:end] for start, end in itertools.pairwise(bounds[::pieces])]
+    return [points[start:end] for start, end in itertools.pairwise(bounds[::pieces].tolist())]
 
 
 def poisson_point_draws(
     size: int, probabilities: tuple[float, ...], calls: int, rng: np.random.Generator
-) -> tuple[np.ndarray, list[int]]:
+) -> tuple[np.ndarray, np.ndarray]:
     """The draws of :func:`poisson_points` for every process in ``probabilities`` and ``calls`` arrays of ``size``
     entries at once, not yet placed in their pieces (:func:`placed_points` places them).
 
-    All counts are drawn first, call by call, process by process, piece by piece, then all points in one draw of
-    16-bit words, in the same order; for one call these are exactly :func:`poisson_points`' draws.
+    All counts are drawn first, call by call, process by process, piece by piece (the pieces of odd processes in
+    reverse, :func:`segment_pieces`), then all points in one draw of 16-bit words, in the same order; for one call
+    these are exactly :func:`poisson_points`' draws.
 
     Returns:
-        ``(draws, bounds)``: uint16 draws, and the bounds of their segments: segment ``j`` (``draws[bounds[j] :
-        bounds[j + 1]]``) holds the points of piece ``j % P`` (``P = len(power_of_two_pieces(size))``) of process
-        ``(j // P) % Q`` in call ``j // (P * Q)``, with ``Q = len(probabilities)``.
+        ``(draws, bounds)``: uint16 draws, and the bounds of their segments (int64): segment ``j`` (``draws[bounds[j] :
+        bounds[j + 1]]``) holds the points of piece ``segment_pieces(size, Q)[j % (P * Q)]`` of process
+        ``(j // P) % Q`` in call ``j // (P * Q)``, with ``P = len(power_of_two_pieces(size))`` and
+        ``Q = len(probabilities)``.
 
     Example:
         >>> draws, bounds = poisson_point_draws(1000, (0.1, 0.02), 3, np.random.default_rng(0))
-        >>> len(bounds), bounds[-1] == draws.size, draws.dtype
+        >>> len(bounds), int(bounds[-1]) == draws.size, draws.dtype
         (37, True, dtype('uint16'))
     """
     pieces = power_of_two_pieces(size)
-    means = [-math.log1p(-q) * piece for q in probabilities for _, piece in pieces]
+    rates = [-math.log1p(-q) for q in probabilities for _ in pieces]  # per segment, as the pieces below
+    means = [rate * pieces[piece][1] for rate, piece in zip(rates, segment_pieces(size, len(probabilities)))]
+    bounds = np.zeros(len(means) * calls + 1, np.int64)
     if calls == 1:  # scalar calls: numpy's array form costs more than a few of them
-        counts = [int(rng.poisson(mean)) if mean else 0 for mean in means]  # a mean of 0 draws nothing
+        bounds[1:] = list(itertools.accumulate(int(rng.poisson(mean)) if mean else 0 for mean in means))  # 0: no draw
     else:  # the array form draws as the scalar calls do, one after the other, and nothing for a mean of 0
-        counts = rng.poisson(np.tile(means, calls)).tolist()
-    bounds = list(itertools.accumulate(counts, initial=0))
-    total = bounds[-1]
+        np.cumsum(rng.poisson(np.tile(means, calls)), out=bounds[1:])
+    total = int(bounds[-1])
     return rng.bit_generator.random_raw(-(-total // 4)).view(np.uint16)[:total], bounds
 
 
-def placed_points(draws: np.ndarray, bounds: list[int], size: int) -> np.ndarray:
-    """The points of the segments ``bounds`` of :func:`poisson_point_draws`' ``draws`` (whole calls, or whole
-    processes of a call) placed in their pieces of ``[0, size)``: a new ``intp`` array.
+def placed_points(draws: np.ndarray, bounds: np.ndarray, size: int, processes: int) -> np.ndarray:
+    """The points of whole calls of ``processes`` processes of :func:`poisson_point_draws` (its ``draws``, and the
+    ``bounds`` of those calls' segments) placed in their pieces of ``[0, size)``: a new ``intp`` array.
 
     A point of a piece is the low bits of its draw plus the piece's offset. The last piece's points are placed as
     indices from the end instead (``-piece + low bits``, one ``|`` with ``-piece``), which numpy's indexing reads as
@@ -177,43 +183,51 @@ def placed_points(draws: np.ndarray, bounds: list[int], size: int) -> np.ndarray
 
     Example:
         >>> draws, bounds = poisson_point_draws(81_920, (0.1,), 1, np.random.default_rng(0))
-        >>> points = placed_points(draws, bounds, 81_920)
+        >>> points = placed_points(draws, bounds, 81_920, 1)
         >>> int(points.min()) >= -16_384, int(points.max()) < 65_536
         (True, True)
     """
-    first = bounds[0]
+    bounds = bounds.tolist()
+    first, operations = bounds[0], _piece_operations(size)
+    order = segment_pieces(size, processes)
     points = draws[first : bounds[-1]].astype(np.intp)
-    pieces, placements = len(power_of_two_pieces(size)), _piece_placements(size)
-    for segment in range(0, len(bounds) - 1, pieces):
-        for piece, from_end, low_bits, offset in placements:
-            start, end = bounds[segment + piece] - first, bounds[segment + piece + 1] - first
-            if start == end:
-                continue
-            hits = points[start:end]
-            if from_end:
-                hits |= from_end
-            if low_bits:
-                hits &= low_bits
-            if offset:
-                hits += offset
+    for segment in range(len(bounds) - 1):
+        low_bits, bits = operations[order[segment % len(order)]]
+        hits = points[bounds[segment] - first : bounds[segment + 1] - first]
+        if low_bits:
+            hits &= low_bits
+        if bits:
+            hits |= bits
     return points
 
 
 @functools.lru_cache(maxsize=64)
-def _piece_placements(size: int) -> tuple[tuple[int, int, int, int], ...]:
-    """How :func:`placed_points` places a draw in each piece of ``size`` that needs it: ``(piece, from_end,
-    low_bits, offset)``, each operation applied when nonzero: ``| from_end`` (``-piece size``, for the last piece),
-    ``& low_bits`` (pieces under 2**16), ``+ offset``. The first 2**16 entries are left out: their draws are their
-    points."""
-    placements = []
-    for piece, (offset, piece_size) in enumerate(power_of_two_pieces(size)):
-        if offset == 0 and piece_size == 1 << 16:
-            continue
+def segment_pieces(size: int, processes: int) -> tuple[int, ...]:
+    """The piece of ``[0, size)`` whose points each segment of a call of :func:`poisson_point_draws` holds: each
+    process's pieces in order (:func:`power_of_two_pieces`), the odd processes' in reverse, so that the last pieces
+    of processes 0 and 1 are neighbours and one operation places both.
+
+    Example:
+        >>> segment_pieces(81_920, 2)  # 65,536 + 16,384 bits, two processes
+        (0, 1, 1, 0)
+    """
+    order = tuple(range(len(power_of_two_pieces(size))))
+    return tuple(piece for process in range(processes) for piece in (order[::-1] if process % 2 else order))
+
+
+@functools.lru_cache(maxsize=64)
+def _piece_operations(size: int) -> tuple[tuple[int, int], ...]:
+    """How :func:`placed_points` places a draw in each piece of ``size``: ``(low_bits, bits)``, ``& low_bits``
+    (pieces under 2**16) then ``| bits``, each when nonzero. ``bits`` is the piece's offset (a multiple of a larger
+    power of two, so ``|`` adds it), or for the last piece its negative size (its points placed as indices from the
+    end). The first 2**16 entries need neither: their draws are their points."""
+    operations = []
+    for offset, piece_size in power_of_two_pieces(size):
         if offset + piece_size == size:
-            placements.append((piece, -piece_size, 0, 0))
+            operations.append((0, -piece_size))
         else:
-            placements.append((piece, 0, piece_size - 1 if piece_size < 1 << 16 else 0, offset))
-    return tuple(placements)
+            operations.append((piece_size - 1 if piece_size < 1 << 16 else 0, offset))
+    return tuple(operations)
 
 
 @functools.lru_cache(maxsize=64)
@@ -246,7 +260,7 @@ def poisson_hits(mask: np.ndarray, p: float, rng: np.random.Generator) -> None:
 
 
 def _check_bits(bits: np.ndarray) -> None:
-    if not isinstance(bits, np.ndarray) or bits.dtype != np.bool_:
+    if not isinstance(bits, _NDARRAY) or bits.dtype != _BOOL:
         raise TypeError(f"bits must be a bool numpy array, got {type(bits).__name__} {getattr(bits, 'dtype', '')}")
     if bits.ndim < 1:
         raise ValueError(f"bits must have a trailing bit axis, got shape {bits.shape}")
@@ -414,7 +428,6 @@ class BitFlip(ChannelNoise):
         self._sparse = high <= SPARSE_LIMIT
         self._rarer = low
         self._extra = 0.0 if low == 1.0 else 1.0 - (1.0 - high) / (1.0 - low)  # either process hits with p = high
-        self._commoner_kind = self.p10 > self.p01  # the sent bit value that flips with the larger probability
 
     @property
     def symmetric(self) -> bool:
@@ -424,7 +437,7 @@ class BitFlip(ChannelNoise):
     @property
     def position_probabilities(self) -> tuple[float, ...]:
         """The probabilities of the processes whose positions the sparse regime draws: the rarer flips, then (when
-        asymmetric) the extra flips of the commoner kind, ``1 - (1 - high) / (1 - low)`` (see :meth:`write_flips`).
+        asymmetric) the extra flips of the commoner kind, ``1 - (1 - high) / (1 - low)`` (see :class:`SparseFlipBlock`).
 
         Example:
             >>> [round(p, 4) for p in BitFlip(0.1, 0.05).position_probabilities]
@@ -460,25 +473,6 @@ class BitFlip(ChannelNoise):
             return super().received_once(bits, rng, overwrite=overwrite)
         return SparseFlipBlock(self, bits.size, 1, rng).deliver(bits, 0, overwrite=overwrite)  # a block of one call
 
-    def write_flips(self, flat: np.ndarray, rarer: np.ndarray, extra: np.ndarray | None = None) -> None:
-        """Deliver the sent bits of the flat bool array ``flat`` in place, given the sparse regime's positions.
-
-        ``rarer`` positions flip either kind of bit (at the lower probability); ``extra`` positions (asymmetric
-        models only) flip the commoner kind only, so whatever they hit arrives as the other kind: one value
-        scattered, nothing gathered. The rarer flips are read before extra writes, so a position both hit arrives
-        flipped either way, and a position drawn twice reads the sent bit both times: it flips once.
-
-        Example:
-            >>> flat = np.array([False, False, True, True])
-            >>> BitFlip(0.1, 0.05).write_flips(flat, np.array([0, 2]), np.array([1, 3]))
-            >>> flat.tolist()  # 0 and 2 flip; 1 is a 0, which extra turns to 1; 3 is a 1, which it leaves
-            [True, True, False, True]
-        """
-        flipped = ~flat[rarer]
-        if extra is not None:
-            flat[extra] = not self._commoner_kind
-        flat[rarer] = flipped
-
     def sparse_block(self, size: int, calls: int, rng: np.random.Generator) -> SparseFlipBlock | None:
         """:meth:`ChannelNoise.sparse_block`: in the sparse regime, ``calls`` calls' positions in one draw."""
         return SparseFlipBlock(self, size, calls, rng) if self._sparse else None
@@ -493,7 +487,13 @@ class SparseFlipBlock:
     One :func:`poisson_point_draws` draw for all calls: the Poisson counts and the 16-bit draws of a call at N = 1024
     cost a few numpy calls each, which a block shares out. Each call's positions are the model's processes at their
     exact rates, independent of every other call's. The block keeps the 16-bit draws (a quarter of the memory of
-    indices) and places a call's points when it delivers the call.
+    indices) and places a call's points when it delivers the call (:meth:`deliver`, or in place :meth:`flip`), by
+    the operations worked out for all its calls at once (:func:`_call_plans`).
+
+    A call's rarer positions flip either kind of bit (at the lower probability); its extra positions (asymmetric
+    models only) flip the commoner kind only, so whatever they hit arrives as the other kind: one value scattered,
+    nothing gathered. The rarer flips are read before the extra ones are written, so a position both hit arrives
+    flipped either way, and a position drawn twice reads the sent bit both times: it flips once.
 
     Args:
         model: a BitFlip in its sparse regime.
@@ -509,9 +509,11 @@ class SparseFlipBlock:
 
     def __init__(self, model: BitFlip, size: int, calls: int, rng: np.random.Generator) -> None:
         self.model, self.size, self.calls = model, size, calls
-        self._draws, self._bounds = poisson_point_draws(size, model.position_probabilities, calls, rng)
-        self._per_process = len(power_of_two_pieces(size))
-        self._per_call = self._per_process * len(model.position_probabilities)
+        probabilities = model.position_probabilities
+        self._draws, bounds = poisson_point_draws(size, probabilities, calls, rng)
+        self._plans, self._ands, self._ors = _call_plans(bounds, size, len(probabilities))
+        self._asymmetric = len(probabilities) > 1
+        self._extra_arrives_as = not model.p10 > model.p01  # the extra flips turn the commoner kind into the other
 
     def deliver(self, bits: np.ndarray, call: int, *, overwrite: bool = False) -> np.ndarray:
         """What arrives for the bool array ``bits`` (of ``size`` bits) under call ``call``'s flips.
@@ -519,14 +521,87 @@ class SparseFlipBlock:
         With ``overwrite`` the flips are written into ``bits`` itself when a flat view of it writes through (C-ordered
         and writeable); otherwise, and always without it, into a C-ordered copy, which is returned.
         """
-        first = call * self._per_call
-        bounds = self._bounds[first : first + self._per_call + 1]
-        points = placed_points(self._draws, bounds, self.size)
-        received = bits if overwrite and bits.flags.c_contiguous and bits.flags.writeable else bits.copy()
-        cut = bounds[self._per_process] - bounds[0]  # the rarer flips, then (asymmetric models) the extra ones
-        extra = points[cut:] if self._per_call > self._per_process else None
-        self.model.write_flips(received.reshape(-1), points[:cut], extra)
+        flags = bits.flags
+        received = bits if overwrite and flags.c_contiguous and flags.writeable else bits.copy()
+        self.flip(received.reshape(-1), call)
         return received
+
+    def flip(self, flat: np.ndarray, call: int) -> None:
+        """Deliver the sent bits of the flat, writeable bool array ``flat`` (``size`` of them) in place under call
+        ``call``'s flips.
+
+        Example:
+            >>> flat = np.zeros(8, dtype=bool)
+            >>> SparseFlipBlock(BitFlip(1e-9), 8, 1, np.random.default_rng(0)).flip(flat, 0)
+            >>> flat.any()
+            np.False_
+        """
+        # one frame, few objects: after an env step every object touched here is a cache miss
+        plan = self._plans[call]
+        first, cut, end = plan[0], plan[1], plan[2]
+        points = self._draws[first:end].astype(_INTP)
+        for slot, low_bits in self._ands:
+            hits = points[plan[slot] : plan[slot + 1]]
+            hits &= low_bits
+        for slot, bits in self._ors:
+            hits = points[plan[slot] : plan[slot + 1]]
+            hits |= bits
+        rarer = points[:cut]
+        flipped = ~flat[rarer]
+        if self._asymmetric:
+            flat[points[cut:]] = self._extra_arrives_as
+        flat[rarer] = flipped
+
+
+Operations = tuple[tuple[int, int], ...]
+"""``(slot, value)`` per placement operation: the operation applies to the points ``row[slot]:row[slot + 1]`` of a
+call's plan ``row`` (:func:`_call_plans`)."""
+
+
+def _call_plans(bounds: np.ndarray, size: int, processes: int) -> tuple[list[list[int]], Operations, Operations]:
+    """How a :class:`SparseFlipBlock` delivers each call, worked out for the whole block from its draws' ``bounds``
+    (:func:`poisson_point_draws`) in a few array operations.
+
+    Returns:
+        ``(rows, ands, ors)``: per call the row ``[first, cut, end, ...]``, its draws ``first:end``, the first
+        process's points ``:cut`` of them, then the ``start, stop`` (relative to ``first``) of each placement
+        operation (:func:`_placement_operations`); and the operations ``& low bits`` and ``| bits``, each as
+        ``(slot, value)`` with ``start, stop = row[slot], row[slot + 1]``.
+    """
+    pieces = len(power_of_two_pieces(size))
+    per_call = pieces * processes
+    table = bounds.reshape(-1, 1)
+    firsts = table[:-1:per_call]
+    starts = table[:-1].reshape(-1, per_call) - firsts
+    stops = table[1:].reshape(-1, per_call) - firsts
+    ands, ors = _placement_operations(size, processes)
+    columns = [firsts, stops[:, pieces - 1 : pieces], firsts + stops[:, -1:]]
+    slots: list[list[tuple[int, int]]] = [[], []]
+    for kind, operations in enumerate((ands, ors)):
+        for first_segment, last_segment, value in operations:
+            slots[kind].append((len(columns), value))
+            columns += [starts[:, first_segment : first_segment + 1], stops[:, last_segment : last_segment + 1]]
+    return np.concatenate(columns, axis=1).tolist(), tuple(slots[0]), tuple(slots[1])
+
+
+@functools.lru_cache(maxsize=64)
+def _placement_operations(
+    size: int, processes: int
+) -> tuple[tuple[tuple[int, int, int], ...], tuple[tuple[int, int, int], ...]]:
+    """The placement operations of a call's segments (:func:`poisson_point_draws`, :func:`_piece_operations`):
+    ``(ands, ors)``, each operation ``(first segment, last segment, value)``; neighbouring segments with the same
+    ``|`` share one operation, as the last pieces of the first two processes do (:func:`segment_pieces`)."""
+    operations = _piece_operations(size)
+    ands, ors = [], []
+    for segment, piece in enumerate(segment_pieces(size, processes)):
+        low_bits, bits = operations[piece]
+        if low_bits:
+            ands.append((segment, segment, low_bits))
+        if bits and ors and ors[-1][1] == segment - 1 and ors[-1][2] == bits:
+            ors[-1] = (ors[-1][0], segment, bits)
+        elif bits:
+            ors.append((segment, segment, bits))
+    return tuple(ands), tuple(ors)
 
 
 class MessageDrop(ChannelNoise):
@@ -813,7 +888,8 @@ class DrawnAhead(ChannelNoise):
     model draws its flips as positions (:class:`BitFlip` up to :data:`SPARSE_LIMIT`), and otherwise delivered one
     call at a time (:meth:`ChannelNoise.received_once`). A call with bits of another shape or with another generator
     (a reseeded channel) starts a new block. Models that are not memoryless are passed through, one draw per call.
-    Both channel faces wrap their model in this with the default ``block_bits``, so they draw alike.
+    Both channel faces wrap their model in this with the default ``block_bits``, so they draw alike; the batched
+    face serves the calls of a block of positions through :meth:`flip_in_place`, the same flips without the checks.
 
     Args:
         model: the channel model.
@@ -830,10 +906,10 @@ class DrawnAhead(ChannelNoise):
         (2, 1, 40)
         >>> noise.calls_left
         101
-        >>> noise(np.zeros((1024, 2, 1, 40), dtype=bool), rng).shape  # the positions of 51 calls of 81,920 bits
+        >>> noise(np.zeros((1024, 2, 1, 40), dtype=bool), rng).shape  # the positions of 204 calls of 81,920 bits
         (1024, 2, 1, 40)
         >>> noise.calls_left
-        50
+        203
     """
 
     def __init__(self, model: ChannelNoise, block_bits: int = 8192) -> None:
@@ -879,29 +955,55 @@ class DrawnAhead(ChannelNoise):
         self, bits: np.ndarray, rng: np.random.Generator, distance: np.ndarray | None = None, *, overwrite: bool = False
     ) -> np.ndarray:
         """Corrupt one message per link with the next call's flips; see :meth:`ChannelNoise.__call__`."""
-        if not self.memoryless:
-            return super().__call__(bits, rng, distance, overwrite=overwrite)
         index = self._next
-        # the block was drawn for bits of this shape, checked then; every call still checks type and dtype
-        if (
-            index == self._calls
-            or rng is not self._rng
-            or not isinstance(bits, np.ndarray)
-            or bits.shape != self._shape
-            or bits.dtype != np.bool_
+        # the current block serves the call: bits of the shape it was drawn for (checked then) from its generator
+        if not (
+            index < self._calls
+            and rng is self._rng
+            and type(bits) is _NDARRAY
+            and bits.shape == self._shape
+            and bits.dtype is _BOOL
         ):
+            if not self.memoryless:
+                return super().__call__(bits, rng, distance, overwrite=overwrite)
             _check_bits(bits)
-            if bits.size * 2 <= self.block_bits:
-                index = self._draw_masks(bits.shape, rng)
-            elif (sparse := self.model.sparse_block(bits.size, max(1, SPARSE_BLOCK_BITS // bits.size), rng)) is None:
-                self._start(bits.shape, rng, 0, None)  # a block of one call: the model delivers it with its draws
-                return self.model.received_once(bits, rng, overwrite=overwrite)
-            else:
-                index = self._start(bits.shape, rng, sparse.calls, sparse)
+            if index == self._calls or rng is not self._rng or bits.shape != self._shape:
+                calls = max(1, SPARSE_BLOCK_BITS // bits.size)
+                if bits.size * 2 <= self.block_bits:
+                    index = self._draw_masks(bits.shape, rng)
+                elif (sparse := self.model.sparse_block(bits.size, calls, rng)) is None:
+                    self._start(bits.shape, rng, 0, None)  # a block of one call: the model delivers it with its draws
+                    return self.model.received_once(bits, rng, overwrite=overwrite)
+                else:
+                    index = self._start(bits.shape, rng, sparse.calls, sparse)
         self._next = index + 1
-        if self._sparse is None:
+        sparse = self._sparse
+        if sparse is None:
             return self._if_zero[index] ^ (bits & self._informative[index])  # received_bits, inlined on this path
-        return self._sparse.deliver(bits, index, overwrite=overwrite)
+        return sparse.deliver(bits, index, overwrite=overwrite)
+
+    def flip_in_place(self, links: np.ndarray, rng: np.random.Generator) -> bool:
+        """Corrupt ``links`` in place with the next call's flips when the current block holds positions for calls of
+        their size from ``rng``; otherwise change nothing and return False (then :meth:`__call__` starts a block).
+
+        For a caller whose links are its own C-ordered, writeable bool array, which it has checked (the batched
+        face's routed copy): the same flips as ``__call__(links, rng, overwrite=True)``, without its checks. Only a
+        model that draws its flips as positions is per bit, so only such a block serves links of any shape.
+
+        Example:
+            >>> noise, rng = DrawnAhead(BitFlip(0.1)), np.random.default_rng(0)
+            >>> links = np.zeros((1024, 2, 1, 40), dtype=bool)
+            >>> noise.flip_in_place(links, rng), noise(links, rng, overwrite=True) is links
+            (False, True)
+            >>> noise.flip_in_place(links.reshape(1024, 80), rng), noise.calls_left
+            (True, 202)
+        """
+        index, sparse = self._next, self._sparse
+        if sparse is None or index == self._calls or rng is not self._rng or links.size != sparse.size:
+            return False
+        self._next = index + 1
+        sparse.flip(links.reshape(-1), index)
+        return True
 
     def received_bytes(
         self, sent: bytes, shape: tuple[int, ...], rng: np.random.Generator, sent_int: int | None = None
@@ -982,10 +1084,11 @@ class DrawnAhead(ChannelNoise):
         return f"DrawnAhead({self.model!r}, block_bits={self.block_bits})"
 
 
-SPARSE_BLOCK_BITS = 1 << 22
+SPARSE_BLOCK_BITS = 1 << 24
 """Bits' worth of calls whose flip positions :class:`DrawnAhead` draws at once for arrays over half its
-``block_bits``: 51 calls of the batched face's 81,920 bits at N = 1024 (a block of ~0.9 MB of 16-bit draws at
-p = 0.1), 3 calls at N = 16384, one call for arrays of more than 2**22."""
+``block_bits``: 204 calls of the batched face's 81,920 bits at N = 1024 (a block of ~3.5 MB of 16-bit draws at
+p = 0.1), 12 calls at N = 16384, one call for arrays of more than 2**24. Measured on the noisy batched face at
+N = 1024: blocks of 2**24 bits ran 0.015 of the plain env's rate faster than blocks of 2**22 or 2**25."""
 
 
 __all__ = [

@@ -9,9 +9,12 @@ import numpy as np
 from wrappers._checks import check_choice, positive_int
 from wrappers.comm import MESSAGE_SPACES, bit_space, channel_noise, check_noise
 from wrappers.noise import ChannelNoise
-from wrappers.routing import channel_generator, check_distance_metric, deliver, link_distance
+from wrappers.routing import channel_generator, check_distance_metric, link_distance, sender_index
 
 __all__ = ["BatchedEnv", "VectorCommChannel"]
+
+# module constants: CPython 3.11 does not specialise reads of numpy's module attributes (~340 instructions each)
+_ASARRAY, _NDARRAY, _BOOL, _INT8 = np.asarray, np.ndarray, np.dtype(np.bool_), np.dtype(np.int8)
 
 
 class BatchedEnv(Protocol):
@@ -28,9 +31,10 @@ class BatchedEnv(Protocol):
 class VectorCommChannel:
     """Give every agent of N worlds a ``bits``-bit message per step and deliver it, through ``noise`` if given.
 
-    It takes the channel arguments :class:`wrappers.CommChannel` takes, routes and corrupts with the same functions
-    and derives its generator from the reset seed with the same :func:`wrappers.routing.channel_generator`, so one
-    world here and the PettingZoo face deliver the same bits for the same seed.
+    It takes the channel arguments :class:`wrappers.CommChannel` takes, routes in the same sender order, corrupts
+    with the same drawn-ahead model (:func:`wrappers.comm.channel_noise`) and derives its generator from the reset
+    seed with the same :func:`wrappers.routing.channel_generator`, so one world here and the PettingZoo face deliver
+    the same bits for the same seed, and N worlds here what :func:`wrappers.routing.deliver` does (both tested).
 
     Observations are a dict: ``"observation"`` the env's (N, K, ...) observation and ``"messages"`` the received bits
     (N, K, (K-1)·bits) int8, sender-major, a new array every step (one kept from an earlier step never changes; the
@@ -94,9 +98,10 @@ class VectorCommChannel:
         self._shape = (self.num_envs, self.num_agents, self.message_bits)
         self._link_shape = (self.num_envs, self.num_agents, self.num_agents - 1)
         self._messages_shape = (self.num_envs, self.num_agents, (self.num_agents - 1) * self.message_bits)
+        self._links_shape = (*self._link_shape, self.message_bits)
+        self._senders = sender_index(self.num_agents).reshape(-1)  # the links' senders, receiver-major
         self._received = np.zeros(self._messages_shape, np.int8)
         self._rng: np.random.Generator | None = None
-        self._requires_distance = noise is not None and noise.requires_distance
 
     def __getattr__(self, name: str) -> Any:
         if name.startswith("_"):
@@ -125,33 +130,46 @@ class VectorCommChannel:
         Returns:
             ``(obs, rewards, terminated, truncated, info)`` with the received bits in ``obs["messages"]``.
         """
-        if self._rng is None:
+        rng, noise = self._rng, self._noise  # locals: the class's __getattr__ keeps CPython from specialising self.x
+        if rng is None:
             raise ValueError("step() called before reset()")
-        sent = self._check_messages(messages)
+        if type(messages) is _NDARRAY and messages.dtype is _BOOL and messages.shape == self._shape:
+            sent = messages  # bool messages of the right shape, as a policy's sampler hands them over
+        else:
+            sent = self._check_messages(messages)
         obs, rewards, terminated, truncated, info = self.venv.step(actions)
-        distance = None
-        if self._requires_distance:
-            distance = link_distance(self.venv.positions(), self.distance_metric)
-        received = deliver(sent, self._noise, self._rng, distance)  # a new array each step, handed out as int8
-        if not received.flags.writeable:  # a noise model may hand back a read-only array
-            received = received.copy()
-        received = received.view(np.int8)
+        # wrappers.routing.deliver with its shapes worked out once: route (a new array, (N, K·(K-1), B): for K = 2
+        # the messages' shape), corrupt it in place, lay each receiver's links end to end
+        received = sent.take(self._senders, axis=1)
+        if noise is not None and not noise.flip_in_place(received, rng):
+            received = self._corrupted(received, noise, rng)
+        elif self.num_agents > 2:
+            received = received.reshape(self._messages_shape)
+        received = received.view(_INT8)
         if "final_index" in info:
             index = info["final_index"]
             info["final_messages"] = received[index]  # indexing by an index array copies
             received[index] = 0
-            if self._noise is not None and not self._noise.memoryless:  # a memoryless model has nothing to reset
+            if noise is not None and not noise.memoryless:  # a memoryless model has nothing to reset
                 mask = np.zeros(self.num_envs, dtype=bool)
                 mask[index] = True
-                self._noise.reset(self._rng, self._link_shape, mask)
+                noise.reset(rng, self._link_shape, mask)
         self._received = received
         return {"observation": obs, "messages": received}, rewards, terminated, truncated, info
 
+    def _corrupted(self, routed: np.ndarray, noise: ChannelNoise, rng: np.random.Generator) -> np.ndarray:
+        """The routed copy ``(N, K·(K-1), B)`` passed through ``noise`` on the links, as the messages array."""
+        distance = link_distance(self.venv.positions(), self.distance_metric) if noise.requires_distance else None
+        received = noise(routed.reshape(self._links_shape), rng, distance, overwrite=True)
+        if not noise.memoryless and not received.flags.writeable:  # a model of its own may hand one back
+            received = received.copy()
+        return received.reshape(self._messages_shape)
+
     def _check_messages(self, messages: np.ndarray) -> np.ndarray:
-        messages = np.asarray(messages)
+        messages = _ASARRAY(messages)
         if messages.shape != self._shape:
             raise ValueError(f"messages must have shape {self._shape}, got {messages.shape}")
-        if messages.dtype == np.bool_:
+        if messages.dtype is _BOOL or messages.dtype == _BOOL:
             return messages
         if messages.dtype.kind not in "iu":
             raise TypeError(f"messages must be bool or integer 0/1, got dtype {messages.dtype}")
