@@ -640,6 +640,9 @@ def test_flip_in_place_makes_the_calls_flips_and_declines_what_no_block_of_posit
     scratch = bits.copy()
     assert not fast.flip_in_place(scratch, np.random.default_rng(42))  # another generator
     assert not fast.flip_in_place(scratch[:2048], rng)  # another size
+    assert not fast.flip_in_place(np.asfortranarray(scratch.reshape(4096, 80)), rng)  # a flat view would copy
+    assert not fast.flip_in_place(scratch.view(np.int8), rng)  # not bools
+    assert np.array_equal(scratch, bits)
     masks = DrawnAhead(BitFlip(0.1, 0.05))
     masks(bits[:1], rng)  # a block of masks
     assert not masks.flip_in_place(bits[:1].copy(), rng) and np.array_equal(scratch, bits)

@@ -984,11 +984,13 @@ class DrawnAhead(ChannelNoise):
 
     def flip_in_place(self, links: np.ndarray, rng: np.random.Generator) -> bool:
         """Corrupt ``links`` in place with the next call's flips when the current block holds positions for calls of
-        their size from ``rng``; otherwise change nothing and return False (then :meth:`__call__` starts a block).
+        their size from ``rng``; otherwise change nothing and return False (then :meth:`__call__` serves the call,
+        starting a block if it must).
 
-        For a caller whose links are its own C-ordered, writeable bool array, which it has checked (the batched
-        face's routed copy): the same flips as ``__call__(links, rng, overwrite=True)``, without its checks. Only a
-        model that draws its flips as positions is per bit, so only such a block serves links of any shape.
+        For a caller whose links are its own C-ordered, writeable bool array (the batched face's routed copy): the
+        same flips as ``__call__(links, rng, overwrite=True)``, with a few identity checks in place of its checks. A
+        model that draws its flips as positions flips each bit on its own, so such a block serves links of any shape
+        of its size. Links that are not a C-ordered bool ndarray get False, so nothing written into a copy is lost.
 
         Example:
             >>> noise, rng = DrawnAhead(BitFlip(0.1)), np.random.default_rng(0)
@@ -999,7 +1001,15 @@ class DrawnAhead(ChannelNoise):
             (True, 202)
         """
         index, sparse = self._next, self._sparse
-        if sparse is None or index == self._calls or rng is not self._rng or links.size != sparse.size:
+        if (
+            sparse is None
+            or index == self._calls
+            or rng is not self._rng
+            or type(links) is not _NDARRAY
+            or links.dtype is not _BOOL
+            or links.size != sparse.size
+            or not links.flags.c_contiguous  # else a flat view would be a copy, and the flips would be lost
+        ):
             return False
         self._next = index + 1
         sparse.flip(links.reshape(-1), index)
