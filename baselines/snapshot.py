@@ -41,24 +41,6 @@ def _object_state(value: object) -> dict:
     return state
 
 
-def _state_to_json(state: Any) -> Any:
-    """A bit generator's state with its arrays (SFC64 keeps one) as lists tagged with their dtype."""
-    if isinstance(state, dict):
-        return {key: _state_to_json(item) for key, item in state.items()}
-    if isinstance(state, np.ndarray):
-        return {"$state_array": state.tolist(), "dtype": state.dtype.str}
-    return state
-
-
-def _state_from_json(state: Any) -> Any:
-    """The inverse of :func:`_state_to_json`."""
-    if isinstance(state, dict):
-        if "$state_array" in state:
-            return np.array(state["$state_array"], dtype=np.dtype(state["dtype"]))
-        return {key: _state_from_json(item) for key, item in state.items()}
-    return state
-
-
 def capture_state(root: object) -> tuple[dict, dict[str, torch.Tensor]]:
     """Describe ``root``'s live state as JSON-able data and a flat dict of tensors.
 
@@ -106,7 +88,7 @@ def capture_state(root: object) -> tuple[dict, dict[str, torch.Tensor]]:
             tag = seen[id(value)] = f"r{len(seen)}"
             keep_alive.append(value)
             if isinstance(value, np.random.Generator):
-                return {"$generator": _state_to_json(value.bit_generator.state), "id": tag}
+                return {"$generator": walk(value.bit_generator.state), "id": tag}  # SFC64's holds an array
             state = _object_state(value)
             return {"$object": type(value).__qualname__, "id": tag, "state": {k: walk(v) for k, v in state.items()}}
         return {"$skip": type(value).__qualname__}
@@ -154,7 +136,9 @@ def restore_state(root: object, tree: dict, arrays: dict[str, torch.Tensor]) -> 
                 raise ValueError(f"the snapshot refers to {node['$ref']!r} before defining it")
             return restored[node["$ref"]]
         if "$generator" in node:
-            state = _state_from_json(node["$generator"])
+            state = node["$generator"]
+            if "$dict" in state:  # older snapshots hold the state dict as it is (PCG64's has no arrays)
+                state = rebuild(None, state)
             generator = live if isinstance(live, np.random.Generator) else None
             if generator is None or type(generator.bit_generator).__name__ != state["bit_generator"]:
                 generator = np.random.Generator(getattr(np.random, state["bit_generator"])())

@@ -187,17 +187,11 @@ def placed_points(draws: np.ndarray, bounds: np.ndarray, size: int, processes: i
         >>> int(points.min()) >= -16_384, int(points.max()) < 65_536
         (True, True)
     """
-    bounds = bounds.tolist()
-    first, operations = bounds[0], _piece_operations(size)
-    order = segment_pieces(size, processes)
-    points = draws[first : bounds[-1]].astype(np.intp)
-    for segment in range(len(bounds) - 1):
-        low_bits, bits = operations[order[segment % len(order)]]
-        hits = points[bounds[segment] - first : bounds[segment + 1] - first]
-        if low_bits:
-            hits &= low_bits
-        if bits:
-            hits |= bits
+    first = int(bounds[0])
+    points = draws[first : int(bounds[-1])].astype(np.intp)
+    rows, ands, ors = _call_plans(bounds, size, processes)
+    for row in rows:
+        _place(points[row[0] - first : row[2] - first], row, ands, ors)
     return points
 
 
@@ -540,12 +534,7 @@ class SparseFlipBlock:
         plan = self._plans[call]
         first, cut, end = plan[0], plan[1], plan[2]
         points = self._draws[first:end].astype(_INTP)
-        for slot, low_bits in self._ands:
-            hits = points[plan[slot] : plan[slot + 1]]
-            hits &= low_bits
-        for slot, bits in self._ors:
-            hits = points[plan[slot] : plan[slot + 1]]
-            hits |= bits
+        _place(points, plan, self._ands, self._ors)
         rarer = points[:cut]
         flipped = ~flat[rarer]
         if self._asymmetric:
@@ -556,6 +545,17 @@ class SparseFlipBlock:
 Operations = tuple[tuple[int, int], ...]
 """``(slot, value)`` per placement operation: the operation applies to the points ``row[slot]:row[slot + 1]`` of a
 call's plan ``row`` (:func:`_call_plans`)."""
+
+
+def _place(points: np.ndarray, plan: list[int], ands: Operations, ors: Operations) -> None:
+    """Place a call's ``points`` (its draws as ``intp``) in their pieces in place, by its ``plan`` row and the
+    placement operations of :func:`_call_plans`."""
+    for slot, low_bits in ands:
+        hits = points[plan[slot] : plan[slot + 1]]
+        hits &= low_bits
+    for slot, bits in ors:
+        hits = points[plan[slot] : plan[slot + 1]]
+        hits |= bits
 
 
 def _call_plans(bounds: np.ndarray, size: int, processes: int) -> tuple[list[list[int]], Operations, Operations]:

@@ -29,9 +29,6 @@ from wrappers._checks import check_choice, check_seed, positive_int
 if TYPE_CHECKING:
     from wrappers.noise import ChannelNoise
 
-# module constants: CPython 3.11 does not specialise reads of numpy's module attributes (~340 instructions each)
-_NDARRAY, _BOOL, _GENERATOR = np.ndarray, np.dtype(np.bool_), np.random.Generator
-
 DISTANCE_METRICS = ("manhattan", "chebyshev")
 NOISE_SEED_STREAM = 0x636F6D6D  # mixed with the reset seed so the channel's draws differ from the env's
 
@@ -344,10 +341,10 @@ def deliver(
         >>> deliver(sent).astype(int).tolist()
         [[[0, 1, 1], [1, 0, 1]]]
     """
-    if not isinstance(sent, _NDARRAY) or sent.dtype != _BOOL:
+    if not isinstance(sent, np.ndarray) or sent.dtype != np.bool_:
         raise TypeError(f"sent must be a bool numpy array, got {type(sent).__name__} {getattr(sent, 'dtype', '')}")
     *leading, num_agents, bits = sent.shape
-    links = sent.take(_flat_sender_index(num_agents), axis=-2).reshape(*leading, num_agents, num_agents - 1, bits)
+    links = _routed(sent).reshape(*leading, num_agents, num_agents - 1, bits)
     if noise is not None or sender_active is not None:  # the routed copy is ours to overwrite
         links = corrupt_links(links, noise, rng, distance, sender_active, overwrite=True)
     return links.reshape(*leading, num_agents, (num_agents - 1) * bits)
@@ -417,7 +414,7 @@ def corrupt_links(
     if noise is None:
         received = links if overwrite else links.copy()
     else:
-        if not isinstance(rng, _GENERATOR):
+        if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy Generator when noise is given, got {rng!r}")
         received = noise(links, rng, distance, overwrite=overwrite)
     if sender_active is not None:

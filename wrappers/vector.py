@@ -14,7 +14,7 @@ from wrappers.routing import channel_generator, check_distance_metric, link_dist
 __all__ = ["BatchedEnv", "VectorCommChannel"]
 
 # module constants: CPython 3.11 does not specialise reads of numpy's module attributes (~340 instructions each)
-_ASARRAY, _NDARRAY, _BOOL, _INT8 = np.asarray, np.ndarray, np.dtype(np.bool_), np.dtype(np.int8)
+_NDARRAY, _BOOL, _INT8 = np.ndarray, np.dtype(np.bool_), np.dtype(np.int8)
 
 
 class BatchedEnv(Protocol):
@@ -133,10 +133,7 @@ class VectorCommChannel:
         rng, noise = self._rng, self._noise  # locals: the class's __getattr__ keeps CPython from specialising self.x
         if rng is None:
             raise ValueError("step() called before reset()")
-        if type(messages) is _NDARRAY and messages.dtype is _BOOL and messages.shape == self._shape:
-            sent = messages  # bool messages of the right shape, as a policy's sampler hands them over
-        else:
-            sent = self._check_messages(messages)
+        sent = self._check_messages(messages)
         obs, rewards, terminated, truncated, info = self.venv.step(actions)
         # wrappers.routing.deliver with its shapes worked out once: route (a new array, (N, K·(K-1), B): for K = 2
         # the messages' shape), corrupt it in place, lay each receiver's links end to end
@@ -166,10 +163,12 @@ class VectorCommChannel:
         return received.reshape(self._messages_shape)
 
     def _check_messages(self, messages: np.ndarray) -> np.ndarray:
-        messages = _ASARRAY(messages)
+        if type(messages) is _NDARRAY and messages.dtype is _BOOL and messages.shape == self._shape:
+            return messages  # bool messages of the right shape, as a policy's sampler hands them over
+        messages = np.asarray(messages)
         if messages.shape != self._shape:
             raise ValueError(f"messages must have shape {self._shape}, got {messages.shape}")
-        if messages.dtype is _BOOL or messages.dtype == _BOOL:
+        if messages.dtype == np.bool_:
             return messages
         if messages.dtype.kind not in "iu":
             raise TypeError(f"messages must be bool or integer 0/1, got dtype {messages.dtype}")
